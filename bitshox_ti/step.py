@@ -10,7 +10,12 @@ One launch runs ``n_steps`` steps; each car's body state stays in local variable
 cars never touch each other's data (no atomics), so results do not depend on the thread count.
 """
 
+import weakref
+
+import numpy as np
 import taichi as ti
+from taichi.types import primitive_types
+from taichi.types.ndarray_type import NdarrayType
 
 from . import layout as L
 from .body import GRAVITY, box_contact, integrate, quat_to_matrix
@@ -250,21 +255,85 @@ def step_kernel(car_p: F2, wheel_p: F3, body: F2, wheel_s: F3, ctrl: F2, flags: 
 
 
 _compiled: dict = {}  # kernel → the key of its compiled instance
+_prepared: dict = {}  # kernel → _Prepared, its launch context for the buffers last passed
+
+
+class _Prepared:
+    """A compiled kernel's launch context with its arguments set, kept for the next launch.
+
+    Taichi's Python side rebuilds the launch context and converts every argument on every call
+    (~5 µs per array, ~0.1-0.2 ms a launch here). Fleet.step passes the same buffers each time, so
+    the context is built once; a later launch with the same buffer objects (checked by identity,
+    through weak references: a freed buffer never matches) only sets the scalars again."""
+
+    def __init__(self, kernel, t_kernel, prog, args):
+        self.ctx = t_kernel.make_launch_context()
+        self.arrays = []  # (argument index, weak reference) of the array arguments
+        self.scalars = []  # (argument index, setter, conversion) of the scalar arguments
+        for i, (a, v) in enumerate(zip(kernel._primal.arguments, args)):
+            if isinstance(v, np.ndarray):
+                self.ctx.set_arg_external_array_with_shape((i,), int(v.ctypes.data), v.nbytes, v.shape, 0)
+                self.arrays.append((i, weakref.ref(v)))
+            elif id(a.annotation) in primitive_types.real_type_ids:
+                self.scalars.append((i, self.ctx.set_arg_float, float))
+            else:
+                self.scalars.append((i, self.ctx.set_arg_int, int))
+        self.compiled = prog.compile_kernel(prog.config(), prog.get_device_caps(), t_kernel)
+
+    def matches(self, args) -> bool:
+        return all(ref() is args[i] for i, ref in self.arrays)
+
+    def launch(self, prog, args) -> None:
+        for i, setter, conversion in self.scalars:
+            setter((i,), conversion(args[i]))
+        prog.launch_kernel(self.compiled, self.ctx)
+
+
+def _preparable(kernel, args) -> bool:
+    """Arguments a _Prepared launch handles as Taichi would: C-contiguous NumPy buffers whose
+    dtypes the kernel's annotations take as they are, and plain numbers; no templates."""
+    arguments = kernel._primal.arguments
+    if len(arguments) != len(args):
+        return False
+    for a, v in zip(arguments, args):
+        if isinstance(a.annotation, NdarrayType):
+            dtype = a.annotation.dtype
+            if not (isinstance(v, np.ndarray) and v.flags.c_contiguous and dtype is not None
+                    and v.dtype == np.dtype(ti.lang.util.to_numpy_type(dtype))):
+                return False
+        elif id(a.annotation) in primitive_types.real_type_ids:
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                return False
+        elif id(a.annotation) in primitive_types.integer_type_ids:
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                return False
+        else:
+            return False
+    return True
 
 
 def launch(kernel, *args) -> None:
-    """``kernel(*args)``, minus Taichi's per-call work to find the compiled kernel.
+    """``kernel(*args)``, minus Taichi's per-call work to find the compiled kernel and set up its
+    arguments.
 
     Taichi looks the compiled kernel up from the arguments' types on every call (~0.35 ms here,
     as long as stepping a thousand cars takes): the first call compiles and remembers it, later
-    calls launch it directly. The arguments' types never change (float32/int32 buffers of fixed
-    dimensions, scalars), so neither would the lookup. Uses Taichi 1.7's Kernel internals
-    (the version is pinned); falls back to a plain call if they are not there.
+    calls launch it directly, through a launch context kept for the same buffers (_Prepared).
+    The arguments' types never change (float32/int32 buffers of fixed dimensions, scalars), so
+    neither would the lookup. Uses Taichi 1.7's Kernel internals (the version is pinned); falls
+    back to a plain call if they are not there.
     """
     primal = getattr(kernel, "_primal", None)
     key = _compiled.get(kernel)
     if key is not None:
-        primal.launch_kernel(primal.compiled_kernels[key], *args)
+        t_kernel = primal.compiled_kernels[key]
+        prepared = _prepared.get(kernel)
+        if prepared is None or not prepared.matches(args):
+            if not _preparable(kernel, args):
+                primal.launch_kernel(t_kernel, *args)
+                return
+            prepared = _prepared[kernel] = _Prepared(kernel, t_kernel, ti.lang.impl.get_runtime().prog, args)
+        prepared.launch(ti.lang.impl.get_runtime().prog, args)
         return
     kernel(*args)
     if primal is not None and hasattr(primal, "ensure_compiled") and hasattr(primal, "launch_kernel"):

@@ -89,3 +89,34 @@ def test_direct_launch_matches_the_plain_kernel_call():
                          b._surf_mu, float(t.cell), float(t.origin[0]), float(t.origin[1]), b.dt, 1)
     for name in ("body", "wheel_s", "wheel_o", "flags"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+def test_kept_launch_context_follows_the_buffers():
+    # step.launch keeps the launch context of the buffers last passed (step._Prepared); fleets
+    # stepped in turn must each get their own results, to the bit, as when stepped alone.
+    from bitshox_ti import step
+
+    alone = _fleet("rock_garden", 48, seed=11)
+    for _ in range(4):
+        alone.step(2)
+    a, b = _fleet("rock_garden", 48, seed=11), _fleet("rock_garden", 80, seed=12)
+    a.step(2)
+    kept = step._prepared[step.step_kernel]
+    a.step(2)
+    assert step._prepared[step.step_kernel] is kept  # same buffers: the context is reused
+    b.step(2)  # other buffers: a new context, then back to a's
+    a.step(2)
+    b.step(2)
+    a.step(2)
+    for name in ("body", "wheel_s", "wheel_o", "flags"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(alone, name))
+    del b
+    c = _fleet("rock_garden", 80, seed=12)  # may reuse b's memory: matched by object, not address
+    c.step(2)
+    c.step(2)
+    d = _fleet("rock_garden", 80, seed=12)
+    d.step(2)
+    step.step_kernel(d.car_p, d.wheel_p, d.body, d.wheel_s, d.ctrl, d.flags, d.wheel_o, d._heights, d._surfaces,
+                     d._surf_mu, float(d.terrain.cell), float(d.terrain.origin[0]), float(d.terrain.origin[1]), d.dt, 2)
+    for name in ("body", "wheel_s", "wheel_o", "flags"):
+        np.testing.assert_array_equal(getattr(c, name), getattr(d, name))
