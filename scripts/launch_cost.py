@@ -2,26 +2,20 @@
 
     python scripts/launch_cost.py 100 1000
 
-N mixed classic presets on rock_garden at random spots, constant controls; 400 launches of 4
-physics steps, best of 5 repetitions; prints microseconds per launch and car-steps per second.
+The benchmark's fleet (bitshox_ti.bench: the classic presets mixed on rock_garden at random spots),
+constant controls; 400 launches of 4 physics steps, best of 5 repetitions; prints microseconds per
+launch and car-steps per second.
 The figures in docs/benchmarks.md ("A kept launch context") are this script's.
 """
 
 import argparse
 import time
 
-import numpy as np
-
-import bitshox_ti as bs
+from bitshox_ti.bench import _fleet
 
 
 def measure(n: int, launches: int = 400, repeats: int = 5) -> tuple[float, float]:
-    t = bs.Stage.load("rock_garden").terrain
-    presets = ["family", "sports", "rally", "crawler"]
-    fleet = bs.Fleet(t, [bs.CarSpec.preset(presets[i % 4]) for i in range(n)])
-    rng = np.random.default_rng(0)
-    (x0, x1), (y0, y1) = t.extent
-    fleet.place(rng.uniform(x0 + 80, x1 - 80, n), rng.uniform(y0 + 80, y1 - 80, n), rng.uniform(-3, 3, n))
+    fleet = _fleet(n, seed=0)
     fleet.set_controls(throttle=0.5, steer=0.1)
     fleet.step(8)  # compiles
     best = float("inf")
