@@ -266,50 +266,47 @@ class _Prepared:
     the context is built once; a later launch with the same buffer objects (checked by identity,
     through weak references: a freed buffer never matches) only sets the scalars again."""
 
-    def __init__(self, kernel, t_kernel, prog, args):
+    def __init__(self, prog, t_kernel):
+        self.prog = prog
         self.ctx = t_kernel.make_launch_context()
         self.arrays = []  # (argument index, weak reference) of the array arguments
         self.scalars = []  # (argument index, setter, conversion) of the scalar arguments
-        for i, (a, v) in enumerate(zip(kernel._primal.arguments, args)):
-            if isinstance(v, np.ndarray):
+
+    @classmethod
+    def build(cls, kernel, t_kernel, args):
+        """The context for these arguments, or None if one is not what it handles as Taichi
+        would: C-contiguous NumPy buffers of the annotated dtype, plain numbers, no templates."""
+        arguments = kernel._primal.arguments
+        if len(arguments) != len(args):
+            return None
+        self = cls(ti.lang.impl.get_runtime().prog, t_kernel)
+        for i, (a, v) in enumerate(zip(arguments, args)):
+            kind = id(a.annotation)
+            if isinstance(v, bool):
+                return None
+            if isinstance(a.annotation, NdarrayType):
+                dtype = a.annotation.dtype
+                if not (isinstance(v, np.ndarray) and v.flags.c_contiguous and dtype is not None
+                        and v.dtype == np.dtype(ti.lang.util.to_numpy_type(dtype))):
+                    return None
                 self.ctx.set_arg_external_array_with_shape((i,), int(v.ctypes.data), v.nbytes, v.shape, 0)
                 self.arrays.append((i, weakref.ref(v)))
-            elif id(a.annotation) in primitive_types.real_type_ids:
+            elif kind in primitive_types.real_type_ids and isinstance(v, (int, float, np.integer, np.floating)):
                 self.scalars.append((i, self.ctx.set_arg_float, float))
-            else:
+            elif kind in primitive_types.integer_type_ids and isinstance(v, (int, np.integer)):
                 self.scalars.append((i, self.ctx.set_arg_int, int))
-        self.compiled = prog.compile_kernel(prog.config(), prog.get_device_caps(), t_kernel)
+            else:
+                return None
+        self.compiled = self.prog.compile_kernel(self.prog.config(), self.prog.get_device_caps(), t_kernel)
+        return self
 
     def matches(self, args) -> bool:
         return all(ref() is args[i] for i, ref in self.arrays)
 
-    def launch(self, prog, args) -> None:
+    def launch(self, args) -> None:
         for i, setter, conversion in self.scalars:
             setter((i,), conversion(args[i]))
-        prog.launch_kernel(self.compiled, self.ctx)
-
-
-def _preparable(kernel, args) -> bool:
-    """Arguments a _Prepared launch handles as Taichi would: C-contiguous NumPy buffers whose
-    dtypes the kernel's annotations take as they are, and plain numbers; no templates."""
-    arguments = kernel._primal.arguments
-    if len(arguments) != len(args):
-        return False
-    for a, v in zip(arguments, args):
-        if isinstance(a.annotation, NdarrayType):
-            dtype = a.annotation.dtype
-            if not (isinstance(v, np.ndarray) and v.flags.c_contiguous and dtype is not None
-                    and v.dtype == np.dtype(ti.lang.util.to_numpy_type(dtype))):
-                return False
-        elif id(a.annotation) in primitive_types.real_type_ids:
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-                return False
-        elif id(a.annotation) in primitive_types.integer_type_ids:
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-                return False
-        else:
-            return False
-    return True
+        self.prog.launch_kernel(self.compiled, self.ctx)
 
 
 def launch(kernel, *args) -> None:
@@ -329,11 +326,11 @@ def launch(kernel, *args) -> None:
         t_kernel = primal.compiled_kernels[key]
         prepared = _prepared.get(kernel)
         if prepared is None or not prepared.matches(args):
-            if not _preparable(kernel, args):
+            prepared = _prepared[kernel] = _Prepared.build(kernel, t_kernel, args)
+            if prepared is None:
                 primal.launch_kernel(t_kernel, *args)
                 return
-            prepared = _prepared[kernel] = _Prepared(kernel, t_kernel, ti.lang.impl.get_runtime().prog, args)
-        prepared.launch(ti.lang.impl.get_runtime().prog, args)
+        prepared.launch(args)
         return
     kernel(*args)
     if primal is not None and hasattr(primal, "ensure_compiled") and hasattr(primal, "launch_kernel"):

@@ -75,6 +75,16 @@ def test_short_run_tracks_numpy():
     np.testing.assert_allclose(fleet.body[:, L.VEL:L.VEL + 3], expected["body"][:, L.VEL:L.VEL + 3], atol=1e-2)
 
 
+def _plain_step(fleet, n):
+    """n steps of a classic fleet through Taichi's own kernel call (no step.launch)."""
+    from bitshox_ti import step
+
+    t = fleet.terrain
+    step.step_kernel(fleet.car_p, fleet.wheel_p, fleet.body, fleet.wheel_s, fleet.ctrl, fleet.flags, fleet.wheel_o,
+                     fleet._heights, fleet._surfaces, fleet._surf_mu, float(t.cell), float(t.origin[0]),
+                     float(t.origin[1]), fleet.dt, n)
+
+
 def test_direct_launch_matches_the_plain_kernel_call():
     # Fleet.step launches the compiled kernel directly after the first call (step.launch); the
     # result must be the plain Taichi call's, to the bit.
@@ -83,10 +93,8 @@ def test_direct_launch_matches_the_plain_kernel_call():
     a, b = _fleet("rock_garden", 64, seed=9), _fleet("rock_garden", 64, seed=9)
     a.step(3)
     assert step._compiled.get(step.step_kernel) is not None  # the direct path is in use
-    t = b.terrain
     for _ in range(3):
-        step.step_kernel(b.car_p, b.wheel_p, b.body, b.wheel_s, b.ctrl, b.flags, b.wheel_o, b._heights, b._surfaces,
-                         b._surf_mu, float(t.cell), float(t.origin[0]), float(t.origin[1]), b.dt, 1)
+        _plain_step(b, 1)
     for name in ("body", "wheel_s", "wheel_o", "flags"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
 
@@ -116,7 +124,6 @@ def test_kept_launch_context_follows_the_buffers():
     c.step(2)
     d = _fleet("rock_garden", 80, seed=12)
     d.step(2)
-    step.step_kernel(d.car_p, d.wheel_p, d.body, d.wheel_s, d.ctrl, d.flags, d.wheel_o, d._heights, d._surfaces,
-                     d._surf_mu, float(d.terrain.cell), float(d.terrain.origin[0]), float(d.terrain.origin[1]), d.dt, 2)
+    _plain_step(d, 2)
     for name in ("body", "wheel_s", "wheel_o", "flags"):
         np.testing.assert_array_equal(getattr(c, name), getattr(d, name))
