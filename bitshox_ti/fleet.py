@@ -16,11 +16,13 @@ from . import quat, runtime
 from .aero import AIR_DENSITY
 from .body import CONTACT_OMEGA, CONTACT_ZETA, GRAVITY
 from .files import read_npz, write_atomic
+from .lanes import LANE_CHOICES
 from .spec import MAX_GEARS, CarModel, CarSpec, DiffType
 from .surfaces import FRICTION, tire_table
 from .terrain import Terrain
 
 DEFAULT_DT = 1.0 / 200.0  # [s] physics step: 5 ms, stable for every preset (README, "Physics step")
+DEFAULT_LANES = 8  # classic kernel lane group (bitshox_ti.lanes; the fastest here, docs/benchmarks.md)
 BUMP_OMEGA = 40.0  # [rad/s] bump-stop rate: k_bump = (mass/4)·BUMP_OMEGA²
 _WHEEL_X = (1.0, 1.0, -1.0, -1.0)  # front/rear sign of each wheel, order FL, FR, RL, RR
 _WHEEL_Y = (1.0, -1.0, 1.0, -1.0)  # left/right sign
@@ -219,10 +221,24 @@ class Fleet:
         # Kernels take C-contiguous buffers in place (Taichi copies anything else back and forth).
         self._heights = np.ascontiguousarray(terrain.heights, dtype=np.float32)
         self._surfaces = np.ascontiguousarray(terrain.surfaces, dtype=np.int32)
+        self._lanes = DEFAULT_LANES
 
     @property
     def n_cars(self) -> int:
         return len(self.specs)
+
+    @property
+    def lanes(self) -> int:
+        """Cars the classic kernel steps together per thread iteration (SIMD lanes, see
+        ``bitshox_ti.lanes``); 1 is the scalar path. Results are bit-identical for every value;
+        each value compiles its own kernel once."""
+        return self._lanes
+
+    @lanes.setter
+    def lanes(self, value: int) -> None:
+        if isinstance(value, bool) or value not in LANE_CHOICES:
+            raise ValueError(f"lanes={value!r}: must be one of {', '.join(map(str, LANE_CHOICES))}")
+        self._lanes = int(value)
 
     @property
     def time(self) -> float:
@@ -368,7 +384,7 @@ class Fleet:
         t = self.terrain
         grid = (float(t.cell), float(t.origin[0]), float(t.origin[1]), self.dt, int(n))
         if len(self.sim_idx) < self.n_cars:
-            launch(step_kernel, self.car_p, self.wheel_p, self.body, self.wheel_s, self.ctrl, self.flags,
+            launch(step_kernel(self._lanes), self.car_p, self.wheel_p, self.body, self.wheel_s, self.ctrl, self.flags,
                    self.wheel_o, self._heights, self._surfaces, self._surf_mu, *grid)
         if len(self.sim_idx):
             from .step_sim import sim_step_kernel  # compiled only for fleets with sim cars

@@ -2,13 +2,16 @@
 
 The arrays are those of :class:`bitshox_ti.terrain.Terrain` (``heights`` f32 (nx, ny) [m],
 ``surfaces`` i32 (nx, ny)), passed through from a kernel's ndarray arguments; ``cell`` [m] and
-the grid origin ``ox``, ``oy`` [m] are scalars. Grid, triangulation, cell-surface and edge
-conventions (``EDGE_SLACK`` included) are the ones documented in :mod:`bitshox_ti.terrain`.
+the grid origin ``ox``, ``oy`` [m] are scalars. ``terrain_height`` and ``raycast`` take one car's
+values or a lane group's (:mod:`bitshox_ti.lanes`: W-vectors, (3, W) vectors), the same code.
+Grid, triangulation, cell-surface and edge conventions (``EDGE_SLACK`` included) are the ones
+documented in :mod:`bitshox_ti.terrain`.
 """
 
 # No `from __future__ import annotations`: Taichi reads the ti.template() annotations as objects.
 import taichi as ti
 
+from .lanes import any_lane, gather, lane_max, row, vec3
 from .terrain import EDGE_SLACK
 
 # Below this speed [cells per metre of ray] a ray is treated as not moving along that axis, which
@@ -25,10 +28,10 @@ def _cell_index(g, n):
 @ti.func
 def _plane(heights: ti.template(), i, j, lower):
     """Plane of cell (i, j)'s lower or upper triangle: h = h00 + a·u + b·v in local cell coordinates."""
-    h00 = heights[i, j]
-    h10 = heights[i + 1, j]
-    h01 = heights[i, j + 1]
-    h11 = heights[i + 1, j + 1]
+    h00 = gather(heights, i, j)
+    h10 = gather(heights, i + 1, j)
+    h01 = gather(heights, i, j + 1)
+    h11 = gather(heights, i + 1, j + 1)
     a = ti.select(lower, h10 - h00, h11 - h01)
     b = ti.select(lower, h11 - h10, h01 - h00)
     return h00, a, b
@@ -36,8 +39,13 @@ def _plane(heights: ti.template(), i, j, lower):
 
 @ti.func
 def _normal(a, b, cell):
-    """Upward unit normal of the plane h = h00 + a·u + b·v (u, v in cells of size `cell` [m])."""
-    return ti.math.normalize(ti.math.vec3(-a, -b, cell))
+    """Upward unit normal of the plane h = h00 + a·u + b·v (u, v in cells of size `cell` [m]):
+    (−a, −b, cell)/|(−a, −b, cell)|."""
+    x = -a
+    y = -b
+    z = cell + 0.0 * a
+    length = ti.sqrt(x * x + y * y + z * z)
+    return vec3(x / length, y / length, z / length)
 
 
 @ti.func
@@ -60,8 +68,9 @@ def terrain_height(heights: ti.template(), cell, ox, oy, x, y):
     v = gy - j
     h00, a, b = _plane(heights, i, j, u >= v)
     h = ti.select(inside, h00 + a * u + b * v, 0.0)
-    n = _normal(a, b, cell) * ti.cast(inside, ti.f32)
-    return inside, h, n
+    n = _normal(a, b, cell)
+    f = ti.cast(inside, ti.f32)
+    return inside, h, vec3(row(n, 0) * f, row(n, 1) * f, row(n, 2) * f)
 
 
 @ti.func
@@ -116,21 +125,26 @@ def raycast(heights: ti.template(), surfaces: ti.template(), cell, ox, oy, o, d,
 
     Returns (hit: i32, t: f32 [m], point: vec3 [m], normal: vec3, surface: i32): the hit triangle's
     upward unit normal and its cell's Surface id; on a miss (0, t_max, 0, 0, 0).
+
+    For a lane group, the walk runs until every lane's ray is done; a finished lane's results are
+    kept (masked), so each lane gets exactly its own ray's answer.
     """
     nx = heights.shape[0]
     ny = heights.shape[1]
-    gx0 = (o.x - ox) / cell
-    gy0 = (o.y - oy) / cell
+    o_x, o_y, o_z = row(o, 0), row(o, 1), row(o, 2)
+    d_x, d_y, d_z = row(d, 0), row(d, 1), row(d, 2)
+    gx0 = (o_x - ox) / cell
+    gy0 = (o_y - oy) / cell
     inside = (gx0 >= -EDGE_SLACK) & (gx0 <= nx - 1 + EDGE_SLACK) & (gy0 >= -EDGE_SLACK) & (gy0 <= ny - 1 + EDGE_SLACK)
     inside &= t_max >= 0.0
     # Rays that miss anyway start at the grid origin, keeping all arithmetic below finite.
     gx0 = ti.select(inside, gx0, 0.0)
     gy0 = ti.select(inside, gy0, 0.0)
     # Direction in cells per metre of ray.
-    move_x = ti.abs(d.x) > _STILL * cell
-    move_y = ti.abs(d.y) > _STILL * cell
-    dgx = ti.select(move_x, d.x / cell, 0.0)
-    dgy = ti.select(move_y, d.y / cell, 0.0)
+    move_x = ti.abs(d_x) > _STILL * cell
+    move_y = ti.abs(d_y) > _STILL * cell
+    dgx = ti.select(move_x, d_x / cell, 0.0)
+    dgy = ti.select(move_y, d_y / cell, 0.0)
     inv_x = 1.0 / ti.select(move_x, dgx, 1.0)
     inv_y = 1.0 / ti.select(move_y, dgy, 1.0)
     step_x = ti.select(dgx > 0.0, 1, -1)
@@ -148,28 +162,36 @@ def raycast(heights: ti.template(), surfaces: ti.template(), cell, ox, oy, o, d,
     crossings = ti.min(t_end * (ti.abs(dgx) + ti.abs(dgy)), ti.cast(nx + ny, ti.f32))
     n_segments = ti.select(inside, ti.cast(crossings, ti.i32) + 4, 0)
 
-    hit = 0
+    hit = n_segments * 0
     t_hit = t_max
-    normal = ti.math.vec3(0.0)
-    surface = 0
-    t_a = 0.0
-    for _ in range(n_segments):
+    a_hit = t_max * 0.0
+    b_hit = t_max * 0.0
+    surface = hit
+    t_a = t_max * 0.0
+    active = n_segments > 0
+    for s in range(lane_max(n_segments)):
+        active &= s < n_segments
         t_x, t_y, t_b, i, j, u0, v0, t_c = _walk_segment(gx0, gy0, dgx, dgy, move_x, move_y, inv_x, inv_y, line_x,
                                                           line_y, t_a, t_max, t_end, nx, ny)
-        found_1, t_1, a_1, b_1 = _piece(heights, i, j, u0, v0, dgx, dgy, o.z, d.z, t_a, t_c)
-        found_2, t_2, a_2, b_2 = _piece(heights, i, j, u0, v0, dgx, dgy, o.z, d.z, t_c, t_b)
-        if found_1 | found_2:
-            hit = 1
-            t_hit = ti.select(found_1, t_1, t_2)
-            normal = _normal(ti.select(found_1, a_1, a_2), ti.select(found_1, b_1, b_2), cell)
-            surface = surfaces[i, j]
-            break
-        if t_b >= t_end:
+        found_1, t_1, a_1, b_1 = _piece(heights, i, j, u0, v0, dgx, dgy, o_z, d_z, t_a, t_c)
+        found_2, t_2, a_2, b_2 = _piece(heights, i, j, u0, v0, dgx, dgy, o_z, d_z, t_c, t_b)
+        now = active & (found_1 | found_2)
+        hit = ti.select(now, 1, hit)
+        t_hit = ti.select(now, ti.select(found_1, t_1, t_2), t_hit)
+        a_hit = ti.select(now, ti.select(found_1, a_1, a_2), a_hit)
+        b_hit = ti.select(now, ti.select(found_1, b_1, b_2), b_hit)
+        surface = ti.select(now, gather(surfaces, i, j), surface)
+        active &= (now == 0) & (t_b < t_end)
+        if not any_lane(active):
             break
         line_x += ti.select(t_x <= t_b, step_x, 0)
         line_y += ti.select(t_y <= t_b, step_y, 0)
         t_a = t_b
-    point = (o + t_hit * d) * ti.cast(hit, ti.f32)
+    f = ti.cast(hit, ti.f32)
+    n = _normal(a_hit, b_hit, cell)
+    normal = vec3(ti.select(hit != 0, row(n, 0), 0.0), ti.select(hit != 0, row(n, 1), 0.0),
+                  ti.select(hit != 0, row(n, 2), 0.0))
+    point = vec3((o_x + t_hit * d_x) * f, (o_y + t_hit * d_y) * f, (o_z + t_hit * d_z) * f)
     return hit, t_hit, point, normal, surface
 
 

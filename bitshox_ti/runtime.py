@@ -46,6 +46,7 @@ def init(threads: int | None = None) -> None:
             default_fp=ti.f32,
             default_ip=ti.i32,
             offline_cache=True,
+            fast_math=True,
             **kwargs,
         )
     _threads = threads

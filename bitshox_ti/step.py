@@ -8,8 +8,15 @@ Per physics step, in the spec's order:
   4. body        — body-box contact with the terrain and the rigid-body step.
 One launch runs ``n_steps`` steps; each car's body state stays in local variables meanwhile and
 cars never touch each other's data (no atomics), so results do not depend on the thread count.
+
+The kernel steps lane groups of ``lanes`` cars per loop iteration (:mod:`bitshox_ti.lanes`;
+``step_kernel(lanes)``, 8 by default), so LLVM vectorises the arithmetic across cars; ``lanes=1``
+is the scalar path. It is compiled with CLASSIC_COMPILE (fast math off), so every lane width gives
+the same bits. The stage functions take one car (``c`` an int, the sim kernel's use) or a lane
+group (``c`` the lanes' car ids, ``live`` their mask: only live lanes store anything).
 """
 
+import contextlib
 import weakref
 
 import numpy as np
@@ -19,6 +26,32 @@ from taichi.types.ndarray_type import NdarrayType
 
 from . import layout as L
 from .body import GRAVITY, box_contact, integrate, quat_to_matrix
+from .lanes import (
+    LANE_CHOICES,
+    any_lane,
+    cross,
+    div3,
+    dot,
+    gather1,
+    lane_ids,
+    load,
+    load3_w,
+    load_flags,
+    load_n,
+    load_w,
+    norm,
+    rotate,
+    row,
+    scale,
+    select_v,
+    store3_w,
+    store_flags,
+    store_n,
+    store_w,
+    vec3,
+    zero3,
+    zeros,
+)
 from .raycast import raycast
 from .suspension import compression, spring_length, spring_speed, suspension_force
 from .tires import brake_force, contact_forward, contact_lateral, lateral_force, throttle_force
@@ -32,126 +65,131 @@ I2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
 TWO_PI = 6.283185307179586
 
 
+
 @ti.func
-def vec3(a: ti.template(), c, col):
-    return ti.Vector([a[c, col], a[c, col + 1], a[c, col + 2]])
+def vec3_of(a: ti.template(), c, col):
+    return load_n(a, c, col, 3)
 
 
 @ti.func
 def wvec3(a: ti.template(), c, w, col):
-    return ti.Vector([a[c, w, col], a[c, w, col + 1], a[c, w, col + 2]])
+    return load3_w(a, c, w, col)
 
 
 @ti.func
 def set_wvec3(a: ti.template(), c, w, col, v):
-    for k in ti.static(range(3)):
-        a[c, w, col + k] = v[k]
+    store3_w(a, c, True, w, col, v)
 
 
 @ti.func
-def store_suspension(wheel_s: ti.template(), wheel_o: ti.template(), c, w, hit, length, comp, surface, f, centre,
-                     point, n):
+def store_suspension(wheel_s: ti.template(), wheel_o: ti.template(), c, live, w, hit, length, comp, surface, f,
+                     centre, point, n):
     """A wheel's suspension stage results: L_t for the next step, and its contact outputs."""
-    wheel_s[c, w, L.LENGTH] = length
-    wheel_o[c, w, L.CONTACT] = ti.cast(hit, ti.f32)
-    wheel_o[c, w, L.COMPRESSION] = comp
-    wheel_o[c, w, L.SURFACE] = ti.cast(ti.select(hit != 0, surface, -1), ti.f32)
-    set_wvec3(wheel_o, c, w, L.F_SUSPENSION, f)
-    set_wvec3(wheel_o, c, w, L.CENTER, centre)
-    set_wvec3(wheel_o, c, w, L.CONTACT_POINT, point)
-    set_wvec3(wheel_o, c, w, L.NORMAL, n)
+    store_w(wheel_s, c, live, w, L.LENGTH, length)
+    store_w(wheel_o, c, live, w, L.CONTACT, ti.cast(hit, ti.f32))
+    store_w(wheel_o, c, live, w, L.COMPRESSION, comp)
+    store_w(wheel_o, c, live, w, L.SURFACE, ti.cast(ti.select(hit != 0, surface, -1), ti.f32))
+    store3_w(wheel_o, c, live, w, L.F_SUSPENSION, f)
+    store3_w(wheel_o, c, live, w, L.CENTER, centre)
+    store3_w(wheel_o, c, live, w, L.CONTACT_POINT, point)
+    store3_w(wheel_o, c, live, w, L.NORMAL, n)
 
 
 @ti.func
-def strut(c, w, wheel_p: ti.template(), wheel_s: ti.template(), wheel_o: ti.template(), mount, axis, hit, length,
-          point, n, surface, fresh, dt):
+def strut(c, live, w, wheel_p: ti.template(), wheel_s: ti.template(), wheel_o: ti.template(), mount, axis, hit,
+          length, point, n, surface, fresh, dt):
     """Spec §4.2 for one wheel at spring length L_t (from its contact): C, v_s and F_suspension;
     stores the wheel's results (store_suspension) and returns the force."""
-    rest = wheel_p[c, w, L.REST]
-    travel = wheel_p[c, w, L.TRAVEL]
+    rest = load_w(wheel_p, c, w, L.REST)
+    travel = load_w(wheel_p, c, w, L.TRAVEL)
     comp = compression(rest, length)
-    v_s = spring_speed(ti.select(fresh, length, wheel_s[c, w, L.LENGTH]), length, dt)
-    f = suspension_force(n, wheel_p[c, w, L.SPRING], wheel_p[c, w, L.DAMPER], comp, v_s,
-                         wheel_p[c, w, L.BUMP_K], travel)
-    store_suspension(wheel_s, wheel_o, c, w, hit, length, comp, surface, f,
-                     mount + axis * ti.max(length, rest - travel), point, n)
+    v_s = spring_speed(ti.select(fresh, length, load_w(wheel_s, c, w, L.LENGTH)), length, dt)
+    f = suspension_force(n, load_w(wheel_p, c, w, L.SPRING), load_w(wheel_p, c, w, L.DAMPER), comp, v_s,
+                         load_w(wheel_p, c, w, L.BUMP_K), travel)
+    store_suspension(wheel_s, wheel_o, c, live, w, hit, length, comp, surface, f,
+                     mount + scale(axis, ti.max(length, rest - travel)), point, n)
     return f
 
 
 @ti.func
-def suspension_stage(c, wheel_p: ti.template(), wheel_s: ti.template(), wheel_o: ti.template(),
+def suspension_stage(c, live, wheel_p: ti.template(), wheel_s: ti.template(), wheel_o: ti.template(),
                      heights: ti.template(), surfaces: ti.template(), cell, ox, oy, pos, r, fresh, dt):
     """Spec §4.2 for the four wheels; writes each wheel's contact and force, returns the sum
     of the suspension forces and their torque about the COM (applied at the strut bases)."""
-    force = ti.Vector([0.0, 0.0, 0.0])
-    torque = ti.Vector([0.0, 0.0, 0.0])
+    force = zero3(pos)
+    torque = zero3(pos)
     for w in range(4):
-        mount = pos + r @ wvec3(wheel_p, c, w, L.MOUNT)
-        axis = r @ wvec3(wheel_p, c, w, L.AXIS)
-        rest = wheel_p[c, w, L.REST]
-        radius = wheel_p[c, w, L.RADIUS]
+        mount = pos + rotate(r, wvec3(wheel_p, c, w, L.MOUNT))
+        axis = rotate(r, wvec3(wheel_p, c, w, L.AXIS))
+        rest = load_w(wheel_p, c, w, L.REST)
+        radius = load_w(wheel_p, c, w, L.RADIUS)
         hit, t, point, n, surface = raycast(heights, surfaces, cell, ox, oy, mount, axis, rest + radius)
-        f = strut(c, w, wheel_p, wheel_s, wheel_o, mount, axis, hit, spring_length(hit, t, radius, rest), point, n,
-                  surface, fresh, dt)
+        f = strut(c, live, w, wheel_p, wheel_s, wheel_o, mount, axis, hit, spring_length(hit, t, radius, rest), point,
+                  n, surface, fresh, dt)
         force += f
-        torque += (mount - pos).cross(f)
+        torque += cross(mount - pos, f)
     return force, torque
 
 
 @ti.func
-def tire_stage(c, car_p: ti.template(), wheel_p: ti.template(), wheel_s: ti.template(), wheel_o: ti.template(),
-               ctrl: ti.template(), surf_mu: ti.template(), pos, r, vel, omega, f_suspension, steer, heading, dt):
+def tire_stage(c, live, car_p: ti.template(), wheel_p: ti.template(), wheel_s: ti.template(),
+               wheel_o: ti.template(), ctrl: ti.template(), surf_mu: ti.template(), pos, r, vel, omega, f_suspension,
+               steer, heading_x, heading_y, dt):
     """Throttle (§4.1), lateral (§4.3), then brake forces at the wheel centres; returns their
-    sum and torque about the COM. steer [rad]: the steered wheels' angle; heading: their forward
-    direction (cos, sin, 0) in the body frame."""
-    mass = car_p[c, L.MASS]
-    throttle = ctrl[c, L.THROTTLE]
-    brake = ctrl[c, L.BRAKE]
-    n_contact = 0.0
+    sum and torque about the COM. steer [rad]: the steered wheels' angle; (heading_x, heading_y, 0):
+    their forward direction in the body frame."""
+    mass = load(car_p, c, L.MASS)
+    throttle = load(ctrl, c, L.THROTTLE)
+    brake = load(ctrl, c, L.BRAKE)
+    n_contact = zeros(mass)
     for w in range(4):
-        n_contact += wheel_o[c, w, L.CONTACT]
+        n_contact += load_w(wheel_o, c, w, L.CONTACT)
     share = mass / ti.max(n_contact, 1.0)  # each contacting wheel's share of the car's mass
-    force = ti.Vector([0.0, 0.0, 0.0])
-    torque = ti.Vector([0.0, 0.0, 0.0])
+    force = zero3(pos)
+    torque = zero3(pos)
     for w in range(4):
-        contact = wheel_o[c, w, L.CONTACT]
-        steered = wheel_p[c, w, L.STEERED] != 0.0  # 0 or 1
+        contact = load_w(wheel_o, c, w, L.CONTACT)
+        steered = load_w(wheel_p, c, w, L.STEERED) != 0.0  # 0 or 1
         delta = ti.select(steered, steer, 0.0)
         n = wvec3(wheel_o, c, w, L.NORMAL)
-        p = contact_forward(r @ ti.select(steered, heading, ti.Vector([1.0, 0.0, 0.0])), n)
+        heading = vec3(ti.select(steered, heading_x, 1.0), ti.select(steered, heading_y, 0.0), zeros(mass))
+        p = contact_forward(rotate(r, heading), n)
         z = contact_lateral(n, p)
         arm = wvec3(wheel_o, c, w, L.CENTER) - pos
-        v_point = vel + omega.cross(arm)
-        load = wvec3(wheel_o, c, w, L.F_SUSPENSION).norm()
-        surface = ti.max(ti.cast(wheel_o[c, w, L.SURFACE], ti.i32), 0)
-        mu = wheel_p[c, w, L.FRICTION] * surf_mu[surface]
-        f_thr = throttle_force(p, throttle, wheel_p[c, w, L.THROTTLE_K]) * (contact * wheel_p[c, w, L.POWERED])
-        v_lat = v_point.dot(z)
+        v_point = vel + cross(omega, arm)
+        wheel_load = norm(wvec3(wheel_o, c, w, L.F_SUSPENSION))
+        surface = ti.max(ti.cast(load_w(wheel_o, c, w, L.SURFACE), ti.i32), 0)
+        mu = load_w(wheel_p, c, w, L.FRICTION) * gather1(surf_mu, surface)
+        f_thr = scale(throttle_force(p, throttle, load_w(wheel_p, c, w, L.THROTTLE_K)),
+                      contact * load_w(wheel_p, c, w, L.POWERED))
+        v_lat = dot(v_point, z)
         # The spec's law; the load is capped so the force never reverses the slip within a step.
-        f_lat = lateral_force(z, v_lat, mu, ti.min(load, share / (mu * dt))) * contact
-        set_wvec3(wheel_o, c, w, L.F_THROTTLE, f_thr)
-        set_wvec3(wheel_o, c, w, L.F_LATERAL, f_lat)
-        set_wvec3(wheel_o, c, w, L.FORWARD, p)
-        wheel_o[c, w, L.GRIP] = mu * load
-        wheel_o[c, w, L.STEER_ANGLE] = delta
-        radius = wheel_p[c, w, L.RADIUS]
-        rate = ti.select(contact > 0.0, v_point.dot(p) / radius, wheel_s[c, w, L.SPIN_RATE])
-        wheel_s[c, w, L.SPIN_RATE] = rate
-        wheel_s[c, w, L.SPIN] = ti.math.mod(wheel_s[c, w, L.SPIN] + rate * dt, TWO_PI)
+        f_lat = scale(lateral_force(z, v_lat, mu, ti.min(wheel_load, share / (mu * dt))), contact)
+        store3_w(wheel_o, c, live, w, L.F_THROTTLE, f_thr)
+        store3_w(wheel_o, c, live, w, L.F_LATERAL, f_lat)
+        store3_w(wheel_o, c, live, w, L.FORWARD, p)
+        store_w(wheel_o, c, live, w, L.GRIP, mu * wheel_load)
+        store_w(wheel_o, c, live, w, L.STEER_ANGLE, delta)
+        radius = load_w(wheel_p, c, w, L.RADIUS)
+        rate = ti.select(contact > 0.0, dot(v_point, p) / radius, load_w(wheel_s, c, w, L.SPIN_RATE))
+        spin = ti.math.mod(load_w(wheel_s, c, w, L.SPIN) + rate * dt, TWO_PI)
+        store_w(wheel_s, c, live, w, L.SPIN_RATE, rate)
+        store_w(wheel_s, c, live, w, L.SPIN, spin)
         force += f_thr + f_lat
-        torque += arm.cross(f_thr + f_lat)
+        torque += cross(arm, f_thr + f_lat)
     # Brakes hold against the velocity each wheel would have at the end of the step without them.
-    accel = (f_suspension + force) / mass + ti.Vector([0.0, 0.0, -GRAVITY])
-    f_brakes = ti.Vector([0.0, 0.0, 0.0])
+    a = div3(f_suspension + force, mass)
+    accel = vec3(row(a, 0) + 0.0, row(a, 1) + 0.0, row(a, 2) + -GRAVITY)
+    f_brakes = zero3(pos)
     for w in range(4):
         p = wvec3(wheel_o, c, w, L.FORWARD)
         arm = wvec3(wheel_o, c, w, L.CENTER) - pos
-        v_pred = (vel + omega.cross(arm) + accel * dt).dot(p)
-        limit = ti.min(brake * wheel_p[c, w, L.BRAKE_MAX], wheel_o[c, w, L.GRIP])
-        f_b = brake_force(p, v_pred, share, dt, limit) * wheel_o[c, w, L.CONTACT]
-        set_wvec3(wheel_o, c, w, L.F_BRAKE, f_b)
+        v_pred = dot(vel + cross(omega, arm) + accel * dt, p)
+        limit = ti.min(brake * load_w(wheel_p, c, w, L.BRAKE_MAX), load_w(wheel_o, c, w, L.GRIP))
+        f_b = scale(brake_force(p, v_pred, share, dt, limit), load_w(wheel_o, c, w, L.CONTACT))
+        store3_w(wheel_o, c, live, w, L.F_BRAKE, f_b)
         f_brakes += f_b
-        torque += arm.cross(f_b)
+        torque += cross(arm, f_b)
     return force + f_brakes, torque
 
 
@@ -163,95 +201,146 @@ def finite(x):
 @ti.func
 def diverged(pos, q, vel, omega):
     """A state no car can be in: NaN/inf, or beyond the documented speed and spin bounds."""
-    ok = True
+    ok = finite(row(q, 3))
     for k in ti.static(range(3)):
-        ok = ok and finite(pos[k]) and finite(vel[k]) and finite(omega[k])
-    for k in ti.static(range(4)):
-        ok = ok and finite(q[k])
-    return not (ok and vel.norm() < L.MAX_SPEED and omega.norm() < L.MAX_SPIN)
+        ok = ok & finite(row(pos, k)) & finite(row(vel, k)) & finite(row(omega, k)) & finite(row(q, k))
+    return (ok & (norm(vel) < L.MAX_SPEED) & (norm(omega) < L.MAX_SPIN)) == 0
 
 
 @ti.func
-def clear_non_finite(wheel_o: ti.template(), c):
+def clear_non_finite(wheel_o: ti.template(), c, mask):
     """Zero a diverged car's non-finite wheel outputs, so no NaN reaches a recording."""
     for w in ti.static(range(4)):
         for k in range(L.WHEEL_O):
-            if not finite(wheel_o[c, w, k]):
-                wheel_o[c, w, k] = 0.0
+            v = load_w(wheel_o, c, w, k)
+            store_w(wheel_o, c, mask & (finite(v) == 0), w, k, zeros(v))
 
 
 @ti.func
 def load_body(body: ti.template(), c):
     """A car's body state (pos, q, vel, omega) from the body buffer."""
-    q = ti.Vector([body[c, L.QUAT], body[c, L.QUAT + 1], body[c, L.QUAT + 2], body[c, L.QUAT + 3]])
-    return vec3(body, c, L.POS), q, vec3(body, c, L.VEL), vec3(body, c, L.OMEGA)
+    return vec3_of(body, c, L.POS), load_n(body, c, L.QUAT, 4), vec3_of(body, c, L.VEL), vec3_of(body, c, L.OMEGA)
 
 
 @ti.func
-def store_body(body: ti.template(), c, pos, q, vel, omega):
-    for k in ti.static(range(3)):
-        body[c, L.POS + k] = pos[k]
-        body[c, L.VEL + k] = vel[k]
-        body[c, L.OMEGA + k] = omega[k]
-    for k in ti.static(range(4)):
-        body[c, L.QUAT + k] = q[k]
+def store_body(body: ti.template(), c, mask, pos, q, vel, omega):
+    store_n(body, c, mask, L.POS, pos, 3)
+    store_n(body, c, mask, L.VEL, vel, 3)
+    store_n(body, c, mask, L.OMEGA, omega, 3)
+    store_n(body, c, mask, L.QUAT, q, 4)
 
 
 @ti.func
 def chassis_contact(c, car_p: ti.template(), heights: ti.template(), surfaces: ti.template(),
                     surf_mu: ti.template(), cell, ox, oy, pos, r, vel, omega, dt):
     """The body box's contact force and torque (body.box_contact) with this car's parameters."""
-    return box_contact(heights, surfaces, surf_mu, cell, ox, oy, pos, r, vel, omega, vec3(car_p, c, L.BOX_CENTER),
-                       vec3(car_p, c, L.BOX_HALF), car_p[c, L.INV_MASS], vec3(car_p, c, L.INV_INERTIA),
-                       car_p[c, L.CONTACT_K], car_p[c, L.CONTACT_C], dt)
+    return box_contact(heights, surfaces, surf_mu, cell, ox, oy, pos, r, vel, omega, vec3_of(car_p, c, L.BOX_CENTER),
+                       vec3_of(car_p, c, L.BOX_HALF), load(car_p, c, L.INV_MASS), vec3_of(car_p, c, L.INV_INERTIA),
+                       load(car_p, c, L.CONTACT_K), load(car_p, c, L.CONTACT_C), dt)
 
 
 @ti.func
-def body_step(c, car_p: ti.template(), flags: ti.template(), wheel_o: ti.template(), pos, q, r, vel, omega,
-              force, torque, dt):
-    """The rigid-body step under the step's forces, and the car's flags after it: a state that
-    diverged is not taken (the car is frozen at its last good state, its non-finite outputs
-    zeroed). Returns (pos, q, vel, omega, diverged)."""
-    pos2, q2, vel2, omega2 = integrate(pos, q, r, vel, omega, force, torque, car_p[c, L.INV_MASS],
-                                       vec3(car_p, c, L.INERTIA), vec3(car_p, c, L.INV_INERTIA), dt)
-    bad = diverged(pos2, q2, vel2, omega2)
-    if bad:
-        flags[c] |= L.DIVERGED
-        clear_non_finite(wheel_o, c)
-    else:
-        pos, q, vel, omega = pos2, q2, vel2, omega2
-        up_z = 1.0 - 2.0 * (q[0] * q[0] + q[1] * q[1])
-        flags[c] = (flags[c] & ~(L.ROLLED | L.PLACED)) | ti.select(up_z < 0.0, L.ROLLED, 0)
-    return pos, q, vel, omega, bad
+def body_step(c, live, car_p: ti.template(), fl, wheel_o: ti.template(), pos, q, r, vel, omega, force, torque, dt):
+    """The rigid-body step under the step's forces, and the car's flags ``fl`` after it: a state
+    that diverged is not taken (the car is frozen at its last good state, its non-finite outputs
+    zeroed). Returns (pos, q, vel, omega, flags, diverged); lanes not ``live`` keep theirs."""
+    pos2, q2, vel2, omega2 = integrate(pos, q, r, vel, omega, force, torque, load(car_p, c, L.INV_MASS),
+                                       vec3_of(car_p, c, L.INERTIA), vec3_of(car_p, c, L.INV_INERTIA), dt)
+    bad = live & diverged(pos2, q2, vel2, omega2)
+    if any_lane(bad):
+        clear_non_finite(wheel_o, c, bad)
+    ok = live & (bad == 0)
+    pos = select_v(ok, pos2, pos)
+    q = select_v(ok, q2, q)
+    vel = select_v(ok, vel2, vel)
+    omega = select_v(ok, omega2, omega)
+    up_z = 1.0 - 2.0 * (row(q, 0) * row(q, 0) + row(q, 1) * row(q, 1))
+    fl = ti.select(ok, (fl & ~(L.ROLLED | L.PLACED)) | ti.select(up_z < 0.0, L.ROLLED, 0), fl)
+    fl = ti.select(bad, fl | L.DIVERGED, fl)
+    return pos, q, vel, omega, fl, bad
 
 
-@ti.kernel
-def step_kernel(car_p: F2, wheel_p: F3, body: F2, wheel_s: F3, ctrl: F2, flags: I1, wheel_o: F3,
-                heights: F2, surfaces: I2, surf_mu: F1,
-                cell: ti.f32, ox: ti.f32, oy: ti.f32, dt: ti.f32, n_steps: ti.i32):
-    x_max = ox + (heights.shape[0] - 1) * cell
-    y_max = oy + (heights.shape[1] - 1) * cell
-    for c in range(body.shape[0]):
-        pos, q, vel, omega = load_body(body, c)
-        # The controls hold for the whole launch: the steered wheels' direction is computed once.
-        steer = ctrl[c, L.STEER] * car_p[c, L.MAX_STEER]
-        heading = ti.Vector([ti.cos(steer), ti.sin(steer), 0.0])
-        s = 0
-        while s < n_steps and (flags[c] & (L.FROZEN | L.SIM)) == 0:  # sim cars: step_sim
-            if pos[0] < ox or pos[0] > x_max or pos[1] < oy or pos[1] > y_max:
-                flags[c] |= L.OFF_TERRAIN  # frozen from here on
-            else:
-                r = quat_to_matrix(q)
-                fresh = (flags[c] & L.PLACED) != 0
-                f_s, t_s = suspension_stage(c, wheel_p, wheel_s, wheel_o, heights, surfaces, cell, ox, oy, pos, r,
-                                            fresh, dt)
-                f_t, t_t = tire_stage(c, car_p, wheel_p, wheel_s, wheel_o, ctrl, surf_mu, pos, r, vel, omega, f_s,
-                                      steer, heading, dt)
-                f_b, t_b = chassis_contact(c, car_p, heights, surfaces, surf_mu, cell, ox, oy, pos, r, vel, omega, dt)
-                pos, q, vel, omega, _bad = body_step(c, car_p, flags, wheel_o, pos, q, r, vel, omega,
-                                                     f_s + f_t + f_b, t_s + t_t + t_b, dt)
-            s += 1
-        store_body(body, c, pos, q, vel, omega)
+def _step_kernel(lanes: int):
+    """The classic kernel over lane groups of ``lanes`` cars (a compile-time constant)."""
+
+    @ti.kernel
+    def step_kernel(car_p: F2, wheel_p: F3, body: F2, wheel_s: F3, ctrl: F2, flags: I1, wheel_o: F3,
+                    heights: F2, surfaces: I2, surf_mu: F1,
+                    cell: ti.f32, ox: ti.f32, oy: ti.f32, dt: ti.f32, n_steps: ti.i32):
+        x_max = ox + (heights.shape[0] - 1) * cell
+        y_max = oy + (heights.shape[1] - 1) * cell
+        n = body.shape[0]
+        for g in range((n + lanes - 1) // lanes):
+            c, valid = lane_ids(g * lanes, n, lanes)
+            fl = load_flags(flags, c)
+            live = valid & ((fl & (L.FROZEN | L.SIM)) == 0)  # sim cars: step_sim
+            if any_lane(live):
+                pos, q, vel, omega = load_body(body, c)
+                # The controls hold for the whole launch: the steered wheels' direction is computed once.
+                steer = load(ctrl, c, L.STEER) * load(car_p, c, L.MAX_STEER)
+                heading_x = ti.cos(steer)
+                heading_y = ti.sin(steer)
+                for _ in range(n_steps):
+                    x = row(pos, 0)
+                    y = row(pos, 1)
+                    off = live & ((x < ox) | (x > x_max) | (y < oy) | (y > y_max))
+                    fl = ti.select(off, fl | L.OFF_TERRAIN, fl)  # frozen from here on
+                    live &= off == 0
+                    if not any_lane(live):
+                        break
+                    r = quat_to_matrix(q)
+                    fresh = (fl & L.PLACED) != 0
+                    f_s, t_s = suspension_stage(c, live, wheel_p, wheel_s, wheel_o, heights, surfaces, cell, ox, oy,
+                                                pos, r, fresh, dt)
+                    f_t, t_t = tire_stage(c, live, car_p, wheel_p, wheel_s, wheel_o, ctrl, surf_mu, pos, r, vel, omega,
+                                          f_s, steer, heading_x, heading_y, dt)
+                    f_b, t_b = chassis_contact(c, car_p, heights, surfaces, surf_mu, cell, ox, oy, pos, r, vel, omega,
+                                               dt)
+                    pos, q, vel, omega, fl, bad = body_step(c, live, car_p, fl, wheel_o, pos, q, r, vel, omega,
+                                                            f_s + f_t + f_b, t_s + t_t + t_b, dt)
+                    live &= bad == 0
+                store_body(body, c, valid, pos, q, vel, omega)
+                store_flags(flags, c, valid, fl)
+
+    return step_kernel
+
+
+# Taichi compile options of the classic kernel (docs/benchmarks.md, "Lane groups"). Without
+# Taichi's advanced IR passes, whose cost grows faster than the kernel's size, the lane kernel
+# compiles in seconds instead of minutes and runs as fast (LLVM still optimises it fully); without
+# fast math LLVM may not reorder the floating-point arithmetic, so every lane computes exactly what
+# the scalar path (lanes = 1) computes.
+CLASSIC_COMPILE = {"advanced_optimization": False, "fast_math": False}
+_kernels: dict = {}  # lanes → the classic kernel over lane groups of that many cars
+_compile_options: dict = {}  # kernel → the Taichi config it is compiled with (launch)
+
+
+def step_kernel(lanes: int = 8):
+    """The classic step kernel for lane groups of ``lanes`` cars (one of LANE_CHOICES; 1: the
+    scalar path, one car per loop iteration). Arguments: the fleet's packed buffers, the terrain
+    and (cell, ox, oy, dt, n_steps); launch it with :func:`launch`, which compiles it with
+    CLASSIC_COMPILE."""
+    if lanes not in LANE_CHOICES:
+        raise ValueError(f"lanes={lanes!r}: must be one of {', '.join(map(str, LANE_CHOICES))}")
+    if lanes not in _kernels:
+        _kernels[lanes] = kernel = _step_kernel(lanes)
+        _compile_options[kernel] = CLASSIC_COMPILE
+    return _kernels[lanes]
+
+
+@contextlib.contextmanager
+def _compile_config(options: dict):
+    """Taichi's compile config with ``options`` set while compiling one kernel, then restored (Taichi
+    reads it when it compiles; the offline cache keys on it, so a cached kernel matches too)."""
+    cfg = ti.lang.impl.current_cfg()
+    saved = {k: getattr(cfg, k) for k in options}
+    try:
+        for k, v in options.items():
+            setattr(cfg, k, v)
+        yield
+    finally:
+        for k, v in saved.items():
+            setattr(cfg, k, v)
 
 
 _compiled: dict = {}  # kernel → the key of its compiled instance
@@ -326,12 +415,14 @@ def launch(kernel, *args) -> None:
         t_kernel = primal.compiled_kernels[key]
         prepared = _prepared.get(kernel)
         if prepared is None or not prepared.matches(args):
-            prepared = _prepared[kernel] = _Prepared.build(kernel, t_kernel, args)
+            with _compile_config(_compile_options.get(kernel, {})):
+                prepared = _prepared[kernel] = _Prepared.build(kernel, t_kernel, args)
             if prepared is None:
                 primal.launch_kernel(t_kernel, *args)
                 return
         prepared.launch(args)
         return
-    kernel(*args)
-    if primal is not None and hasattr(primal, "ensure_compiled") and hasattr(primal, "launch_kernel"):
-        _compiled[kernel] = primal.ensure_compiled(*args)
+    with _compile_config(_compile_options.get(kernel, {})):
+        kernel(*args)
+        if primal is not None and hasattr(primal, "ensure_compiled") and hasattr(primal, "launch_kernel"):
+            _compiled[kernel] = primal.ensure_compiled(*args)

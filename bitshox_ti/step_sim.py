@@ -73,7 +73,7 @@ def suspension_stage(c, k, wheel_p: ti.template(), wheel_s: ti.template(), wheel
         hit, length, point, n, surface = tire_contact(heights, surfaces, cell, ox, oy, mount, axis, forward,
                                                       axis.cross(forward), wheel_p[c, w, L.REST],
                                                       wheel_p[c, w, L.RADIUS], wheel_p[c, w, L.WIDTH], sections)
-        strut(c, w, wheel_p, wheel_s, wheel_o, mount, axis, hit, length, point, n, surface, fresh, dt)
+        strut(c, True, w, wheel_p, wheel_s, wheel_o, mount, axis, hit, length, point, n, surface, fresh, dt)
     # Anti-roll bars, once all four compressions are known; between two wheels on the ground
     # (a massless wheel in the air cannot carry the bar's force). Push-only, as the springs.
     for axle in ti.static(range(2)):
@@ -379,9 +379,10 @@ def sim_step_kernel(car_p: F2, wheel_p: F3, body: F2, wheel_s: F3, ctrl: F2, fla
                 f_t, t_t = tire_stage(c, k, car_p, wheel_p, wheel_s, wheel_o, ctrl, sim_p, simw_p, sim_s, sim_o, simw_o,
                                       tire_tab, pos, r, vel, omega, f_s + f_a, steer, heading, dt)
                 f_b, t_b = chassis_contact(c, car_p, heights, surfaces, surf_mu, cell, ox, oy, pos, r, vel, omega, dt)
-                pos, q, vel, omega, bad = body_step(c, car_p, flags, wheel_o, pos, q, r, vel, omega,
-                                                    f_s + f_a + f_t + f_b, t_s + t_a + t_t + t_b, dt)
+                pos, q, vel, omega, fl, bad = body_step(c, True, car_p, flags[c], wheel_o, pos, q, r, vel, omega,
+                                                        f_s + f_a + f_t + f_b, t_s + t_a + t_t + t_b, dt)
+                flags[c] = fl
                 if bad:
                     clear_non_finite_sim(sim_o, simw_o, k)
             s += 1
-        store_body(body, c, pos, q, vel, omega)
+        store_body(body, c, True, pos, q, vel, omega)

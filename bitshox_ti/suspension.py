@@ -7,9 +7,13 @@ Two additions the spec leaves open, both documented in the README:
 - a bump stop: past ``travel`` the spring bottoms out and a stiff stop adds k_bump·(C − travel);
 - a tire pushes but cannot pull: a damper rebounding faster than the spring pushes would pull the
   car into the ground, so the net normal force is clamped at zero (the wheel simply unloads).
+
+n is one car's vec3 or a lane group's (3, W) (:mod:`bitshox_ti.lanes`), the other values alike.
 """
 
 import taichi as ti
+
+from .lanes import dot, scale
 
 
 @ti.func
@@ -33,26 +37,26 @@ def spring_speed(prev_length, length, dt):
 @ti.func
 def spring_force(n, s_k, c):
     """F_spring = n·s_k·C [N]."""
-    return n * (s_k * c)
+    return scale(n, s_k * c)
 
 
 @ti.func
 def damping_force(n, s_d, v_s):
     """F_damping = n·s_d·v_s [N]."""
-    return n * (s_d * v_s)
+    return scale(n, s_d * v_s)
 
 
 @ti.func
 def bump_stop_force(n, k_bump, c, travel):
     """Bump stop [N]: n·k_bump·max(C − travel, 0)."""
-    return n * (k_bump * ti.max(c - travel, 0.0))
+    return scale(n, k_bump * ti.max(c - travel, 0.0))
 
 
 @ti.func
 def suspension_force(n, s_k, s_d, c, v_s, k_bump, travel):
     """F_suspension = F_spring + F_damping (+ bump stop), push-only: n·max(n·ΣF, 0) [N]."""
     f = spring_force(n, s_k, c) + damping_force(n, s_d, v_s) + bump_stop_force(n, k_bump, c, travel)
-    return n * ti.max(f.dot(n), 0.0)
+    return scale(n, ti.max(dot(f, n), 0.0))
 
 
 @ti.func

@@ -6,33 +6,37 @@ b·brake_force, and never more than the tire's grip μ·|F_suspension| nor more 
 would stop that velocity within the step. So a braked car decelerates at Σ brake/m until it stops,
 then holds (on a slope its tires can hold) with neither jitter nor creep, and braking never pushes
 a car backwards.
+
+Vectors are one car's vec3 or a lane group's (3, W) (:mod:`bitshox_ti.lanes`), scalars alike.
 """
 
 import taichi as ti
+
+from .lanes import cross, dot, normalized, scale
 
 
 @ti.func
 def contact_forward(forward, n):
     """p: the wheel's (steered) forward direction projected onto the contact plane, normalised."""
-    return (forward - forward.dot(n) * n).normalized(1e-12)
+    return normalized(forward - scale(n, dot(forward, n)), 1e-12)
 
 
 @ti.func
 def contact_lateral(n, p):
     """z: the wheel's lateral (left) direction in the contact plane, n × p."""
-    return n.cross(p)
+    return cross(n, p)
 
 
 @ti.func
 def throttle_force(p, x, k):
     """F_throttle = p·x·k [N], spec §4.1 (x: throttle in [0, 1]; k: max force)."""
-    return p * (x * k)
+    return scale(p, x * k)
 
 
 @ti.func
 def lateral_force(z, v_lateral, mu, f_suspension):
     """F_lateral = −z·v_lateral·μ·|F_suspension| [N], spec §4.3."""
-    return -z * (v_lateral * mu * f_suspension)
+    return scale(-z, v_lateral * mu * f_suspension)
 
 
 @ti.func
@@ -49,4 +53,4 @@ def stop_limit(force, velocity, mass_share, dt):
 @ti.func
 def brake_force(p, v_predicted, mass_share, dt, limit):
     """Brake force [N] along −p: −p·clamp(m_share·v_pred/Δt, −limit, limit)."""
-    return -p * ti.math.clamp(mass_share * v_predicted / dt, -limit, limit)
+    return scale(-p, ti.math.clamp(mass_share * v_predicted / dt, -limit, limit))

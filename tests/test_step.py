@@ -6,6 +6,7 @@ import pytest
 import bitshox_ti as bs
 from bitshox_ti import layout as L
 from bitshox_ti import reference as ref
+from bitshox_ti.lanes import LANE_CHOICES
 from bitshox_ti.surfaces import FRICTION
 
 
@@ -76,13 +77,15 @@ def test_short_run_tracks_numpy():
 
 
 def _plain_step(fleet, n):
-    """n steps of a classic fleet through Taichi's own kernel call (no step.launch)."""
+    """n steps of a classic fleet through Taichi's own kernel call (no step.launch), compiled with
+    the classic kernel's options as step.launch compiles it."""
     from bitshox_ti import step
 
     t = fleet.terrain
-    step.step_kernel(fleet.car_p, fleet.wheel_p, fleet.body, fleet.wheel_s, fleet.ctrl, fleet.flags, fleet.wheel_o,
-                     fleet._heights, fleet._surfaces, fleet._surf_mu, float(t.cell), float(t.origin[0]),
-                     float(t.origin[1]), fleet.dt, n)
+    with step._compile_config(step.CLASSIC_COMPILE):
+        step.step_kernel(fleet.lanes)(fleet.car_p, fleet.wheel_p, fleet.body, fleet.wheel_s, fleet.ctrl, fleet.flags,
+                                      fleet.wheel_o, fleet._heights, fleet._surfaces, fleet._surf_mu, float(t.cell),
+                                      float(t.origin[0]), float(t.origin[1]), fleet.dt, n)
 
 
 def test_direct_launch_matches_the_plain_kernel_call():
@@ -92,7 +95,7 @@ def test_direct_launch_matches_the_plain_kernel_call():
 
     a, b = _fleet("rock_garden", 64, seed=9), _fleet("rock_garden", 64, seed=9)
     a.step(3)
-    assert step._compiled.get(step.step_kernel) is not None  # the direct path is in use
+    assert step._compiled.get(step.step_kernel(a.lanes)) is not None  # the direct path is in use
     for _ in range(3):
         _plain_step(b, 1)
     for name in ("body", "wheel_s", "wheel_o", "flags"):
@@ -109,9 +112,10 @@ def test_kept_launch_context_follows_the_buffers():
         alone.step(2)
     a, b = _fleet("rock_garden", 48, seed=11), _fleet("rock_garden", 80, seed=12)
     a.step(2)
-    kept = step._prepared[step.step_kernel]
+    kernel = step.step_kernel(a.lanes)
+    kept = step._prepared[kernel]
     a.step(2)
-    assert step._prepared[step.step_kernel] is kept  # same buffers: the context is reused
+    assert step._prepared[kernel] is kept  # same buffers: the context is reused
     b.step(2)  # other buffers: a new context, then back to a's
     a.step(2)
     b.step(2)
@@ -127,3 +131,38 @@ def test_kept_launch_context_follows_the_buffers():
     _plain_step(d, 2)
     for name in ("body", "wheel_s", "wheel_o", "flags"):
         np.testing.assert_array_equal(getattr(c, name), getattr(d, name))
+
+
+def test_lane_groups_compute_exactly_what_the_scalar_path_computes():
+    # The classic kernel steps lane groups of W cars (bitshox_ti.lanes); W = 1 is one car per loop
+    # iteration. Every W gives the same bits: a fleet that is no multiple of W (a last, partial
+    # group), sim cars interleaved (skipped lanes), parked cars, cars placed on their roof (body
+    # contact), and cars that leave the terrain mid-launch (lanes that stop while the group goes on).
+    t = bs.Stage.load("rock_garden").terrain
+    n = 203
+    names = ["family", "rally_sim", "sports", "crawler", "rally", "family_sim"]
+    rng = np.random.default_rng(21)
+    (x0, x1), (y0, y1) = t.extent
+    x, y = rng.uniform(x0 + 5, x1 - 5, n), rng.uniform(y0 + 5, y1 - 5, n)
+    x[:6] = x1 - 1.0  # heading out of the grid at speed
+    results = []
+    for lanes in LANE_CHOICES:
+        fleet = bs.Fleet(t, [bs.CarSpec.preset(names[i % len(names)]) for i in range(n)])
+        fleet.lanes = lanes
+        yaw = np.where(np.arange(n) < 6, 0.0, np.linspace(-np.pi, np.pi, n))
+        fleet.place(x, y, yaw, speed=np.where(np.arange(n) < 6, 30.0, 10.0))
+        roof = np.arange(10, n, 17)
+        fleet.place(x[roof], y[roof], 0.0, height=0.4, roll=np.pi, cars=roof)
+        fleet.park(np.arange(7, n, 23))
+        controls = np.random.default_rng(5)
+        for _ in range(6):
+            fleet.set_controls(throttle=controls.uniform(0, 1, n),
+                               brake=controls.uniform(0, 1, n) * (controls.random(n) < 0.3),
+                               steer=controls.uniform(-1, 1, n))
+            fleet.step(13)
+        results.append({k: getattr(fleet, k).copy() for k in ("body", "wheel_s", "wheel_o", "flags")})
+    flags = results[0]["flags"]
+    assert (flags & L.OFF_TERRAIN).any() and (flags & L.PARKED).any()
+    for other in results[1:]:
+        for name, a in results[0].items():
+            np.testing.assert_array_equal(other[name], a, err_msg=name)
