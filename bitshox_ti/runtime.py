@@ -21,6 +21,43 @@ _threads: int | None = None
 _initialised = False
 
 
+def _memoise_source_positions() -> None:
+    """Taichi formats a source excerpt (a few lines, wrapped, with a ^^^ marker) for every AST node
+    it transforms, for its error messages and debug info, and again each time a ti.func is
+    inlined or a static loop unrolled: most of a kernel's Python-side compile time (~2 s of the
+    classic lane kernel's), spent on every process start even when the offline cache holds the
+    compiled kernel. The excerpt depends only on the function's file, offset, name and indent and
+    on the node's position and source lines, so it is memoised on exactly those: the same strings,
+    each made once. Taichi 1.7's ASTTransformerContext.get_pos_info (the version is pinned); left
+    alone if it is not there."""
+    try:
+        from taichi.lang.ast.ast_transformer_utils import ASTTransformerContext
+    except ImportError:
+        return
+    original = getattr(ASTTransformerContext, "get_pos_info", None)
+    if original is None or getattr(original, "_bitshox_memoised", False):
+        return
+    cache: dict = {}
+
+    def get_pos_info(self, node):
+        body = getattr(node, "body", None)
+        first = body[0].lineno if isinstance(body, list) and body and hasattr(body[0], "lineno") else None
+        end = max(node.lineno, node.end_lineno or node.lineno, first or 0)
+        key = (self.file, self.lineno_offset, self.func.func.__name__, self.indent, type(node).__name__,
+               node.lineno, node.end_lineno, node.col_offset, node.end_col_offset, first,
+               tuple(self.src[node.lineno - 1:end]))
+        info = cache.get(key)
+        if info is None:
+            info = cache[key] = original(self, node)
+        return info
+
+    get_pos_info._bitshox_memoised = True
+    ASTTransformerContext.get_pos_info = get_pos_info
+
+
+_memoise_source_positions()
+
+
 def init(threads: int | None = None) -> None:
     """Initialise Taichi on the CPU (idempotent; called implicitly on first use).
 
