@@ -119,3 +119,17 @@ def test_box_contact_pushes_out_of_the_ground_only_when_below_it():
     # Sliding: friction opposes the motion, at most body friction × normal force.
     assert out[2, 0] < 0 and abs(out[2, 0]) <= body.BODY_FRICTION * out[2, 2] * 1.0001
     assert out[3, 2] >= 0.0  # push-only
+
+
+def test_quat_cross_is_numpys_cross_to_the_bit():
+    # quat.cross (the run loop's rotations) replaces np.cross for speed; it must not change a bit.
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=(50, 4, 3)), rng.normal(size=(50, 4, 3))
+    assert np.array_equal(bs.quat.cross(a, b), np.cross(a, b))
+    assert np.array_equal(bs.quat.cross(a[:, 0], np.array([0.0, 1.0, 0.0])), np.cross(a[:, 0], [0.0, 1.0, 0.0]))
+    q = rng.normal(size=(200, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    v = np.array([1.0, 0.0, 0.0])
+    u, w = q[:, :3], q[:, 3:4]
+    t = 2.0 * np.cross(u, v)
+    assert np.array_equal(bs.quat.rotate(q, v), v + w * t + np.cross(u, t))
