@@ -23,6 +23,10 @@ from .terrain import Terrain
 
 DEFAULT_DT = 1.0 / 200.0  # [s] physics step: 5 ms, stable for every preset (README, "Physics step")
 DEFAULT_LANES = 8  # classic kernel lane group (bitshox_ti.lanes; the fastest here, docs/benchmarks.md)
+# Below this many cars the classic kernel runs its loop on the calling thread: a launch is over
+# before Taichi's other threads have woken up (measured here: 100 cars 313 -> 220 µs a launch,
+# 500 cars 1019 -> 942 µs, 1000 cars the same either way; docs/benchmarks.md).
+SERIAL_BELOW = 1000
 BUMP_OMEGA = 40.0  # [rad/s] bump-stop rate: k_bump = (mass/4)·BUMP_OMEGA²
 _WHEEL_X = (1.0, 1.0, -1.0, -1.0)  # front/rear sign of each wheel, order FL, FR, RL, RR
 _WHEEL_Y = (1.0, -1.0, 1.0, -1.0)  # left/right sign
@@ -369,6 +373,12 @@ class Fleet:
         self.ctrl[:, L.HANDBRAKE] = np.clip(values[3], 0.0, 1.0)
         self.ctrl[:, L.GEAR] = values[4]
 
+    def _classic_kernel(self):
+        """The classic kernel this fleet's step launches: its lane width, serial below SERIAL_BELOW cars."""
+        from .step import step_kernel
+
+        return step_kernel(self._lanes, serial=self.n_cars < SERIAL_BELOW)
+
     def step(self, n: int = 1) -> None:
         """Advance the fleet by n physics steps of ``dt``: one kernel launch per car model present
         (the classic kernel, the sim kernel), each car's state in registers meanwhile."""
@@ -379,12 +389,12 @@ class Fleet:
             raise RuntimeError(f"car {k} has not been placed: call fleet.place(...) before fleet.step()")
         if n == 0:
             return
-        from .step import launch, step_kernel  # compiled on first use, after runtime.init
+        from .step import launch  # compiled on first use, after runtime.init
 
         t = self.terrain
         grid = (float(t.cell), float(t.origin[0]), float(t.origin[1]), self.dt, int(n))
         if len(self.sim_idx) < self.n_cars:
-            launch(step_kernel(self._lanes), self.car_p, self.wheel_p, self.body, self.wheel_s, self.ctrl, self.flags,
+            launch(self._classic_kernel(), self.car_p, self.wheel_p, self.body, self.wheel_s, self.ctrl, self.flags,
                    self.wheel_o, self._heights, self._surfaces, self._surf_mu, *grid)
         if len(self.sim_idx):
             from .step_sim import sim_step_kernel  # compiled only for fleets with sim cars

@@ -260,8 +260,9 @@ def body_step(c, live, car_p: ti.template(), fl, wheel_o: ti.template(), pos, q,
     return pos, q, vel, omega, fl, bad
 
 
-def _step_kernel(lanes: int):
-    """The classic kernel over lane groups of ``lanes`` cars (a compile-time constant)."""
+def _step_kernel(lanes: int, serial: bool):
+    """The classic kernel over lane groups of ``lanes`` cars (a compile-time constant), its loop
+    over the groups parallel or, for small fleets, serial."""
 
     @ti.kernel
     def step_kernel(car_p: F2, wheel_p: F3, body: F2, wheel_s: F3, ctrl: F2, flags: I1, wheel_o: F3,
@@ -270,6 +271,7 @@ def _step_kernel(lanes: int):
         x_max = ox + (heights.shape[0] - 1) * cell
         y_max = oy + (heights.shape[1] - 1) * cell
         n = body.shape[0]
+        ti.loop_config(serialize=serial)
         for g in range((n + lanes - 1) // lanes):
             c, valid = lane_ids(g * lanes, n, lanes)
             fl = load_flags(flags, c)
@@ -311,21 +313,23 @@ def _step_kernel(lanes: int):
 # fast math LLVM may not reorder the floating-point arithmetic, so every lane computes exactly what
 # the scalar path (lanes = 1) computes.
 CLASSIC_COMPILE = {"advanced_optimization": False, "fast_math": False}
-_kernels: dict = {}  # lanes → the classic kernel over lane groups of that many cars
+_kernels: dict = {}  # (lanes, serial) → the classic kernel over lane groups of that many cars
 _compile_options: dict = {}  # kernel → the Taichi config it is compiled with (launch)
 
 
-def step_kernel(lanes: int = 8):
+def step_kernel(lanes: int = 8, serial: bool = False):
     """The classic step kernel for lane groups of ``lanes`` cars (one of LANE_CHOICES; 1: the
-    scalar path, one car per loop iteration). Arguments: the fleet's packed buffers, the terrain
-    and (cell, ox, oy, dt, n_steps); launch it with :func:`launch`, which compiles it with
-    CLASSIC_COMPILE."""
+    scalar path, one car per loop iteration), on all threads or, ``serial``, on the calling one
+    (for small fleets: Fleet.step, SERIAL_BELOW). Arguments: the fleet's packed buffers, the
+    terrain and (cell, ox, oy, dt, n_steps); launch it with :func:`launch`, which compiles it with
+    CLASSIC_COMPILE. Every variant gives the same bits."""
     if lanes not in LANE_CHOICES:
         raise ValueError(f"lanes={lanes!r}: must be one of {', '.join(map(str, LANE_CHOICES))}")
-    if lanes not in _kernels:
-        _kernels[lanes] = kernel = _step_kernel(lanes)
+    key = (lanes, bool(serial))
+    if key not in _kernels:
+        _kernels[key] = kernel = _step_kernel(*key)
         _compile_options[kernel] = CLASSIC_COMPILE
-    return _kernels[lanes]
+    return _kernels[key]
 
 
 @contextlib.contextmanager

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import bitshox_ti as bs
+from bitshox_ti import fleet as fleet_module
 from bitshox_ti import layout as L
 from bitshox_ti import reference as ref
 from bitshox_ti.lanes import LANE_CHOICES
@@ -83,7 +84,7 @@ def _plain_step(fleet, n):
 
     t = fleet.terrain
     with step._compile_config(step.CLASSIC_COMPILE):
-        step.step_kernel(fleet.lanes)(fleet.car_p, fleet.wheel_p, fleet.body, fleet.wheel_s, fleet.ctrl, fleet.flags,
+        fleet._classic_kernel()(fleet.car_p, fleet.wheel_p, fleet.body, fleet.wheel_s, fleet.ctrl, fleet.flags,
                                       fleet.wheel_o, fleet._heights, fleet._surfaces, fleet._surf_mu, float(t.cell),
                                       float(t.origin[0]), float(t.origin[1]), fleet.dt, n)
 
@@ -95,7 +96,7 @@ def test_direct_launch_matches_the_plain_kernel_call():
 
     a, b = _fleet("rock_garden", 64, seed=9), _fleet("rock_garden", 64, seed=9)
     a.step(3)
-    assert step._compiled.get(step.step_kernel(a.lanes)) is not None  # the direct path is in use
+    assert step._compiled.get(a._classic_kernel()) is not None  # the direct path is in use
     for _ in range(3):
         _plain_step(b, 1)
     for name in ("body", "wheel_s", "wheel_o", "flags"):
@@ -112,7 +113,7 @@ def test_kept_launch_context_follows_the_buffers():
         alone.step(2)
     a, b = _fleet("rock_garden", 48, seed=11), _fleet("rock_garden", 80, seed=12)
     a.step(2)
-    kernel = step.step_kernel(a.lanes)
+    kernel = a._classic_kernel()
     kept = step._prepared[kernel]
     a.step(2)
     assert step._prepared[kernel] is kept  # same buffers: the context is reused
@@ -133,11 +134,12 @@ def test_kept_launch_context_follows_the_buffers():
         np.testing.assert_array_equal(getattr(c, name), getattr(d, name))
 
 
-def test_lane_groups_compute_exactly_what_the_scalar_path_computes():
+def test_lane_groups_compute_exactly_what_the_scalar_path_computes(monkeypatch):
     # The classic kernel steps lane groups of W cars (bitshox_ti.lanes); W = 1 is one car per loop
-    # iteration. Every W gives the same bits: a fleet that is no multiple of W (a last, partial
-    # group), sim cars interleaved (skipped lanes), parked cars, cars placed on their roof (body
-    # contact), and cars that leave the terrain mid-launch (lanes that stop while the group goes on).
+    # iteration. Every W gives the same bits, and the serial loop small fleets use the parallel
+    # one's: a fleet that is no multiple of W (a last, partial group), sim cars interleaved
+    # (skipped lanes), parked cars, cars placed on their roof (body contact), and cars that leave
+    # the terrain mid-launch (lanes that stop while the group goes on).
     t = bs.Stage.load("rock_garden").terrain
     n = 203
     names = ["family", "rally_sim", "sports", "crawler", "rally", "family_sim"]
@@ -146,7 +148,8 @@ def test_lane_groups_compute_exactly_what_the_scalar_path_computes():
     x, y = rng.uniform(x0 + 5, x1 - 5, n), rng.uniform(y0 + 5, y1 - 5, n)
     x[:6] = x1 - 1.0  # heading out of the grid at speed
     results = []
-    for lanes in LANE_CHOICES:
+    for lanes, serial_below in [(w, fleet_module.SERIAL_BELOW) for w in LANE_CHOICES] + [(8, 0)]:
+        monkeypatch.setattr(fleet_module, "SERIAL_BELOW", serial_below)  # (8, 0): the parallel loop
         fleet = bs.Fleet(t, [bs.CarSpec.preset(names[i % len(names)]) for i in range(n)])
         fleet.lanes = lanes
         yaw = np.where(np.arange(n) < 6, 0.0, np.linspace(-np.pi, np.pi, n))
