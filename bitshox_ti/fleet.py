@@ -23,9 +23,10 @@ from .terrain import Terrain
 
 DEFAULT_DT = 1.0 / 200.0  # [s] physics step: 5 ms, stable for every preset (README, "Physics step")
 DEFAULT_LANES = 8  # classic kernel lane group (bitshox_ti.lanes; the fastest here, docs/benchmarks.md)
-# Below this many cars the classic kernel runs its loop on the calling thread: a launch is over
-# before Taichi's other threads have woken up (measured here: 100 cars 313 -> 220 µs a launch,
-# 500 cars 1019 -> 942 µs, 1000 cars the same either way; docs/benchmarks.md).
+# Below this many loop iterations (all cars for the classic kernel, sim cars for the sim kernel) a
+# kernel runs its loop on the calling thread: Taichi's parallel loop gains nothing there, and dispatching
+# it costs (measured here, classic: 100 cars 313 -> 220 µs a launch, 500 cars 1019 -> 942 µs, 1000
+# cars the same either way; sim: 10 cars 145 -> 109 µs, 400 cars 4.0 -> 3.9 ms; docs/benchmarks.md).
 SERIAL_BELOW = 1000
 BUMP_OMEGA = 40.0  # [rad/s] bump-stop rate: k_bump = (mass/4)·BUMP_OMEGA²
 _WHEEL_X = (1.0, 1.0, -1.0, -1.0)  # front/rear sign of each wheel, order FL, FR, RL, RR
@@ -399,9 +400,9 @@ class Fleet:
         if len(self.sim_idx):
             from .step_sim import sim_step_kernel  # compiled only for fleets with sim cars
 
-            launch(sim_step_kernel, self.car_p, self.wheel_p, self.body, self.wheel_s, self.ctrl, self.flags,
-                   self.wheel_o, self.sim_idx, self.sim_p, self.simw_p, self.sim_s, self.sim_o, self.simw_o,
-                   self._heights, self._surfaces, self._surf_mu, self._tire_tab, *grid)
+            launch(sim_step_kernel(serial=len(self.sim_idx) < SERIAL_BELOW), self.car_p, self.wheel_p, self.body,
+                   self.wheel_s, self.ctrl, self.flags, self.wheel_o, self.sim_idx, self.sim_p, self.simw_p, self.sim_s,
+                   self.sim_o, self.simw_o, self._heights, self._surfaces, self._surf_mu, self._tire_tab, *grid)
         self.steps += int(n)
 
     # -- checkpoints --------------------------------------------------------------------------

@@ -354,35 +354,54 @@ def clear_non_finite_sim(sim_o: ti.template(), simw_o: ti.template(), k):
                 simw_o[k, w, j] = 0.0
 
 
-@ti.kernel
-def sim_step_kernel(car_p: F2, wheel_p: F3, body: F2, wheel_s: F3, ctrl: F2, flags: I1, wheel_o: F3,
-                    sim_idx: I1, sim_p: F2, simw_p: F3, sim_s: F2, sim_o: F2, simw_o: F3,
-                    heights: F2, surfaces: I2, surf_mu: F1, tire_tab: F2,
-                    cell: ti.f32, ox: ti.f32, oy: ti.f32, dt: ti.f32, n_steps: ti.i32):
-    x_max = ox + (heights.shape[0] - 1) * cell
-    y_max = oy + (heights.shape[1] - 1) * cell
-    for k in range(sim_idx.shape[0]):
-        c = sim_idx[k]
-        pos, q, vel, omega = load_body(body, c)
-        steer = ctrl[c, L.STEER] * car_p[c, L.MAX_STEER]
-        heading = ti.Vector([ti.cos(steer), ti.sin(steer), 0.0])
-        s = 0
-        while s < n_steps and (flags[c] & L.FROZEN) == 0:
-            if pos[0] < ox or pos[0] > x_max or pos[1] < oy or pos[1] > y_max:
-                flags[c] |= L.OFF_TERRAIN
-            else:
-                r = quat_to_matrix(q)
-                fresh = (flags[c] & L.PLACED) != 0
-                f_s, t_s = suspension_stage(c, k, wheel_p, wheel_s, wheel_o, sim_p, heights, surfaces, cell, ox, oy,
-                                            pos, r, heading, fresh, dt)
-                f_a, t_a = aero_stage(c, k, car_p, wheel_p, sim_p, r, vel)
-                f_t, t_t = tire_stage(c, k, car_p, wheel_p, wheel_s, wheel_o, ctrl, sim_p, simw_p, sim_s, sim_o, simw_o,
-                                      tire_tab, pos, r, vel, omega, f_s + f_a, steer, heading, dt)
-                f_b, t_b = chassis_contact(c, car_p, heights, surfaces, surf_mu, cell, ox, oy, pos, r, vel, omega, dt)
-                pos, q, vel, omega, fl, bad = body_step(c, True, car_p, flags[c], wheel_o, pos, q, r, vel, omega,
-                                                        f_s + f_a + f_t + f_b, t_s + t_a + t_t + t_b, dt)
-                flags[c] = fl
-                if bad:
-                    clear_non_finite_sim(sim_o, simw_o, k)
-            s += 1
-        store_body(body, c, True, pos, q, vel, omega)
+def _sim_step_kernel(serial: bool):
+    """The sim kernel, its loop over the sim cars parallel or, for small fleets, serial."""
+
+    @ti.kernel
+    def sim_step_kernel(car_p: F2, wheel_p: F3, body: F2, wheel_s: F3, ctrl: F2, flags: I1, wheel_o: F3,
+                        sim_idx: I1, sim_p: F2, simw_p: F3, sim_s: F2, sim_o: F2, simw_o: F3,
+                        heights: F2, surfaces: I2, surf_mu: F1, tire_tab: F2,
+                        cell: ti.f32, ox: ti.f32, oy: ti.f32, dt: ti.f32, n_steps: ti.i32):
+        x_max = ox + (heights.shape[0] - 1) * cell
+        y_max = oy + (heights.shape[1] - 1) * cell
+        ti.loop_config(serialize=serial)
+        for k in range(sim_idx.shape[0]):
+            c = sim_idx[k]
+            pos, q, vel, omega = load_body(body, c)
+            steer = ctrl[c, L.STEER] * car_p[c, L.MAX_STEER]
+            heading = ti.Vector([ti.cos(steer), ti.sin(steer), 0.0])
+            s = 0
+            while s < n_steps and (flags[c] & L.FROZEN) == 0:
+                if pos[0] < ox or pos[0] > x_max or pos[1] < oy or pos[1] > y_max:
+                    flags[c] |= L.OFF_TERRAIN
+                else:
+                    r = quat_to_matrix(q)
+                    fresh = (flags[c] & L.PLACED) != 0
+                    f_s, t_s = suspension_stage(c, k, wheel_p, wheel_s, wheel_o, sim_p, heights, surfaces, cell, ox,
+                                                oy, pos, r, heading, fresh, dt)
+                    f_a, t_a = aero_stage(c, k, car_p, wheel_p, sim_p, r, vel)
+                    f_t, t_t = tire_stage(c, k, car_p, wheel_p, wheel_s, wheel_o, ctrl, sim_p, simw_p, sim_s, sim_o,
+                                          simw_o, tire_tab, pos, r, vel, omega, f_s + f_a, steer, heading, dt)
+                    f_b, t_b = chassis_contact(c, car_p, heights, surfaces, surf_mu, cell, ox, oy, pos, r, vel, omega,
+                                               dt)
+                    pos, q, vel, omega, fl, bad = body_step(c, True, car_p, flags[c], wheel_o, pos, q, r, vel, omega,
+                                                            f_s + f_a + f_t + f_b, t_s + t_a + t_t + t_b, dt)
+                    flags[c] = fl
+                    if bad:
+                        clear_non_finite_sim(sim_o, simw_o, k)
+                s += 1
+            store_body(body, c, True, pos, q, vel, omega)
+
+    return sim_step_kernel
+
+
+_kernels: dict = {}  # serial → the sim kernel
+
+
+def sim_step_kernel(serial: bool = False):
+    """The sim model's step kernel, on all threads or, ``serial``, on the calling one (small
+    fleets: Fleet.step, fleet.SERIAL_BELOW); both give the same bits. Launch it with step.launch."""
+    key = bool(serial)
+    if key not in _kernels:
+        _kernels[key] = _sim_step_kernel(key)
+    return _kernels[key]

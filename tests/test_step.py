@@ -136,8 +136,8 @@ def test_kept_launch_context_follows_the_buffers():
 
 def test_lane_groups_compute_exactly_what_the_scalar_path_computes(monkeypatch):
     # The classic kernel steps lane groups of W cars (bitshox_ti.lanes); W = 1 is one car per loop
-    # iteration. Every W gives the same bits, and the serial loop small fleets use the parallel
-    # one's: a fleet that is no multiple of W (a last, partial group), sim cars interleaved
+    # iteration. Every W gives the same bits, and the serial loop small fleets use (in both
+    # kernels: the last run makes both loops parallel) the parallel one's: a fleet that is no multiple of W (a last, partial group), sim cars interleaved
     # (skipped lanes), parked cars, cars placed on their roof (body contact), and cars that leave
     # the terrain mid-launch (lanes that stop while the group goes on).
     t = bs.Stage.load("rock_garden").terrain
