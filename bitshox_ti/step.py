@@ -419,11 +419,12 @@ def launch(kernel, *args) -> None:
         t_kernel = primal.compiled_kernels[key]
         prepared = _prepared.get(kernel)
         if prepared is None or not prepared.matches(args):
+            # Both paths below look the compiled kernel up under the current config: the kernel's own.
             with _compile_config(_compile_options.get(kernel, {})):
                 prepared = _prepared[kernel] = _Prepared.build(kernel, t_kernel, args)
-            if prepared is None:
-                primal.launch_kernel(t_kernel, *args)
-                return
+                if prepared is None:
+                    primal.launch_kernel(t_kernel, *args)
+                    return
         prepared.launch(args)
         return
     with _compile_config(_compile_options.get(kernel, {})):
