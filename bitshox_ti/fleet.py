@@ -23,11 +23,13 @@ from .terrain import Terrain
 
 DEFAULT_DT = 1.0 / 200.0  # [s] physics step: 5 ms, stable for every preset (README, "Physics step")
 DEFAULT_LANES = 8  # classic kernel lane group (bitshox_ti.lanes; the fastest here, docs/benchmarks.md)
-# Below this many loop iterations (all cars for the classic kernel, sim cars for the sim kernel) a
-# kernel runs its loop on the calling thread: Taichi's parallel loop gains nothing there, and dispatching
-# it costs (measured here, classic: 100 cars 313 -> 220 µs a launch, 500 cars 1019 -> 942 µs, 1000
-# cars the same either way; sim: 10 cars 145 -> 109 µs, 400 cars 4.0 -> 3.9 ms; docs/benchmarks.md).
-SERIAL_BELOW = 1000
+# Below these many cars a kernel runs its loop on the calling thread: Taichi's parallel loop gains
+# nothing there, and dispatching it costs (measured here, 2 threads: classic 100 cars 260 -> 220 µs
+# a launch, 200 cars about even; sim 10 cars 145 -> 109 µs, 400 cars 4.0 -> 3.9 ms;
+# docs/benchmarks.md). The classic kernel's loop has one iteration per car, the sim kernel's one per
+# sim car.
+CLASSIC_SERIAL_BELOW = 200
+SIM_SERIAL_BELOW = 1000
 BUMP_OMEGA = 40.0  # [rad/s] bump-stop rate: k_bump = (mass/4)·BUMP_OMEGA²
 _WHEEL_X = (1.0, 1.0, -1.0, -1.0)  # front/rear sign of each wheel, order FL, FR, RL, RR
 _WHEEL_Y = (1.0, -1.0, 1.0, -1.0)  # left/right sign
@@ -375,10 +377,11 @@ class Fleet:
         self.ctrl[:, L.GEAR] = values[4]
 
     def _classic_kernel(self):
-        """The classic kernel this fleet's step launches: its lane width, serial below SERIAL_BELOW cars."""
+        """The classic kernel this fleet's step launches: its lane width's, serial below
+        CLASSIC_SERIAL_BELOW cars."""
         from .step import step_kernel
 
-        return step_kernel(self._lanes, serial=self.n_cars < SERIAL_BELOW)
+        return step_kernel(self._lanes, serial=self.n_cars < CLASSIC_SERIAL_BELOW)
 
     def step(self, n: int = 1) -> None:
         """Advance the fleet by n physics steps of ``dt``: one kernel launch per car model present
@@ -400,7 +403,7 @@ class Fleet:
         if len(self.sim_idx):
             from .step_sim import sim_step_kernel  # compiled only for fleets with sim cars
 
-            launch(sim_step_kernel(serial=len(self.sim_idx) < SERIAL_BELOW), self.car_p, self.wheel_p, self.body,
+            launch(sim_step_kernel(serial=len(self.sim_idx) < SIM_SERIAL_BELOW), self.car_p, self.wheel_p, self.body,
                    self.wheel_s, self.ctrl, self.flags, self.wheel_o, self.sim_idx, self.sim_p, self.simw_p, self.sim_s,
                    self.sim_o, self.simw_o, self._heights, self._surfaces, self._surf_mu, self._tire_tab, *grid)
         self.steps += int(n)

@@ -272,37 +272,41 @@ def _step_kernel(lanes: int, serial: bool):
         y_max = oy + (heights.shape[1] - 1) * cell
         n = body.shape[0]
         ti.loop_config(serialize=serial)
-        for g in range((n + lanes - 1) // lanes):
-            c, valid = lane_ids(g * lanes, n, lanes)
-            fl = load_flags(flags, c)
-            live = valid & ((fl & (L.FROZEN | L.SIM)) == 0)  # sim cars: step_sim
-            if any_lane(live):
-                pos, q, vel, omega = load_body(body, c)
-                # The controls hold for the whole launch: the steered wheels' direction is computed once.
-                steer = load(ctrl, c, L.STEER) * load(car_p, c, L.MAX_STEER)
-                heading_x = ti.cos(steer)
-                heading_y = ti.sin(steer)
-                for _ in range(n_steps):
-                    x = row(pos, 0)
-                    y = row(pos, 1)
-                    off = live & ((x < ox) | (x > x_max) | (y < oy) | (y > y_max))
-                    fl = ti.select(off, fl | L.OFF_TERRAIN, fl)  # frozen from here on
-                    live &= off == 0
-                    if not any_lane(live):
-                        break
-                    r = quat_to_matrix(q)
-                    fresh = (fl & L.PLACED) != 0
-                    f_s, t_s = suspension_stage(c, live, wheel_p, wheel_s, wheel_o, heights, surfaces, cell, ox, oy,
-                                                pos, r, fresh, dt)
-                    f_t, t_t = tire_stage(c, live, car_p, wheel_p, wheel_s, wheel_o, ctrl, surf_mu, pos, r, vel, omega,
-                                          f_s, steer, heading_x, heading_y, dt)
-                    f_b, t_b = chassis_contact(c, car_p, heights, surfaces, surf_mu, cell, ox, oy, pos, r, vel, omega,
-                                               dt)
-                    pos, q, vel, omega, fl, bad = body_step(c, live, car_p, fl, wheel_o, pos, q, r, vel, omega,
-                                                            f_s + f_t + f_b, t_s + t_t + t_b, dt)
-                    live &= bad == 0
-                store_body(body, c, valid, pos, q, vel, omega)
-                store_flags(flags, c, valid, fl)
+        # One iteration per car, a lane group on every `lanes`-th: Taichi 1.7's parallel CPU loop
+        # uses the second core poorly below a few thousand iterations (measured, docs/benchmarks.md),
+        # and an idle iteration costs next to nothing.
+        for i in range((n + lanes - 1) // lanes * lanes):
+            if i % lanes == 0:
+                c, valid = lane_ids(i, n, lanes)
+                fl = load_flags(flags, c)
+                live = valid & ((fl & (L.FROZEN | L.SIM)) == 0)  # sim cars: step_sim
+                if any_lane(live):
+                    pos, q, vel, omega = load_body(body, c)
+                    # The controls hold for the whole launch: the steered wheels' direction is computed once.
+                    steer = load(ctrl, c, L.STEER) * load(car_p, c, L.MAX_STEER)
+                    heading_x = ti.cos(steer)
+                    heading_y = ti.sin(steer)
+                    for _ in range(n_steps):
+                        x = row(pos, 0)
+                        y = row(pos, 1)
+                        off = live & ((x < ox) | (x > x_max) | (y < oy) | (y > y_max))
+                        fl = ti.select(off, fl | L.OFF_TERRAIN, fl)  # frozen from here on
+                        live &= off == 0
+                        if not any_lane(live):
+                            break
+                        r = quat_to_matrix(q)
+                        fresh = (fl & L.PLACED) != 0
+                        f_s, t_s = suspension_stage(c, live, wheel_p, wheel_s, wheel_o, heights, surfaces, cell, ox,
+                                                    oy, pos, r, fresh, dt)
+                        f_t, t_t = tire_stage(c, live, car_p, wheel_p, wheel_s, wheel_o, ctrl, surf_mu, pos, r, vel,
+                                              omega, f_s, steer, heading_x, heading_y, dt)
+                        f_b, t_b = chassis_contact(c, car_p, heights, surfaces, surf_mu, cell, ox, oy, pos, r, vel,
+                                                   omega, dt)
+                        pos, q, vel, omega, fl, bad = body_step(c, live, car_p, fl, wheel_o, pos, q, r, vel, omega,
+                                                                f_s + f_t + f_b, t_s + t_t + t_b, dt)
+                        live &= bad == 0
+                    store_body(body, c, valid, pos, q, vel, omega)
+                    store_flags(flags, c, valid, fl)
 
     return step_kernel
 
@@ -320,9 +324,9 @@ _compile_options: dict = {}  # kernel → the Taichi config it is compiled with 
 def step_kernel(lanes: int = 8, serial: bool = False):
     """The classic step kernel for lane groups of ``lanes`` cars (one of LANE_CHOICES; 1: the
     scalar path, one car per loop iteration), on all threads or, ``serial``, on the calling one
-    (for small fleets: Fleet.step, SERIAL_BELOW). Arguments: the fleet's packed buffers, the
-    terrain and (cell, ox, oy, dt, n_steps); launch it with :func:`launch`, which compiles it with
-    CLASSIC_COMPILE. Every variant gives the same bits."""
+    (for small fleets: Fleet.step, fleet.CLASSIC_SERIAL_BELOW). Arguments: the fleet's packed
+    buffers, the terrain and (cell, ox, oy, dt, n_steps); launch it with :func:`launch`, which
+    compiles it with CLASSIC_COMPILE. Every variant gives the same bits."""
     if lanes not in LANE_CHOICES:
         raise ValueError(f"lanes={lanes!r}: must be one of {', '.join(map(str, LANE_CHOICES))}")
     key = (lanes, bool(serial))

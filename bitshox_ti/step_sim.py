@@ -400,7 +400,7 @@ _kernels: dict = {}  # serial → the sim kernel
 
 def sim_step_kernel(serial: bool = False):
     """The sim model's step kernel, on all threads or, ``serial``, on the calling one (small
-    fleets: Fleet.step, fleet.SERIAL_BELOW); both give the same bits. Launch it with step.launch."""
+    fleets: Fleet.step, fleet.SIM_SERIAL_BELOW); both give the same bits. Launch it with step.launch."""
     key = bool(serial)
     if key not in _kernels:
         _kernels[key] = _sim_step_kernel(key)

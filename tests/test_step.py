@@ -136,10 +136,11 @@ def test_kept_launch_context_follows_the_buffers():
 
 def test_lane_groups_compute_exactly_what_the_scalar_path_computes(monkeypatch):
     # The classic kernel steps lane groups of W cars (bitshox_ti.lanes); W = 1 is one car per loop
-    # iteration. Every W gives the same bits, and the serial loop small fleets use (in both
-    # kernels: the last run makes both loops parallel) the parallel one's: a fleet that is no multiple of W (a last, partial group), sim cars interleaved
-    # (skipped lanes), parked cars, cars placed on their roof (body contact), and cars that leave
-    # the terrain mid-launch (lanes that stop while the group goes on).
+    # iteration. Every W gives the same bits, and the serial loops small fleets use (both kernels;
+    # the last run makes both parallel) the parallel ones': a fleet that is no multiple of W (a last,
+    # partial group), sim cars interleaved (skipped lanes), parked cars, cars placed on their roof
+    # (body contact), and cars that leave the terrain mid-launch (lanes that stop while the group
+    # goes on).
     t = bs.Stage.load("rock_garden").terrain
     n = 203
     names = ["family", "rally_sim", "sports", "crawler", "rally", "family_sim"]
@@ -148,8 +149,9 @@ def test_lane_groups_compute_exactly_what_the_scalar_path_computes(monkeypatch):
     x, y = rng.uniform(x0 + 5, x1 - 5, n), rng.uniform(y0 + 5, y1 - 5, n)
     x[:6] = x1 - 1.0  # heading out of the grid at speed
     results = []
-    for lanes, serial_below in [(w, fleet_module.SERIAL_BELOW) for w in LANE_CHOICES] + [(8, 0)]:
-        monkeypatch.setattr(fleet_module, "SERIAL_BELOW", serial_below)  # (8, 0): the parallel loop
+    for lanes, serial in [(w, True) for w in LANE_CHOICES] + [(8, False)]:
+        for name in ("CLASSIC_SERIAL_BELOW", "SIM_SERIAL_BELOW"):  # serial loops, then both parallel
+            monkeypatch.setattr(fleet_module, name, n + 1 if serial else 0)
         fleet = bs.Fleet(t, [bs.CarSpec.preset(names[i % len(names)]) for i in range(n)])
         fleet.lanes = lanes
         yaw = np.where(np.arange(n) < 6, 0.0, np.linspace(-np.pi, np.pi, n))
