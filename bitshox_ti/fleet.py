@@ -25,7 +25,7 @@ DEFAULT_DT = 1.0 / 200.0  # [s] physics step: 5 ms, stable for every preset (REA
 DEFAULT_LANES = 8  # classic kernel lane group (bitshox_ti.lanes; the fastest here, docs/benchmarks.md)
 # Below these many cars a kernel runs its loop on the calling thread: Taichi's parallel loop gains
 # nothing there, and dispatching it costs (measured here, 2 threads: classic 100 cars 260 -> 220 µs
-# a launch, 500 cars even, and the README's 200-car run 22.3-23.2 s -> 19.5 s; sim 10 cars 145 ->
+# a launch, 500 cars even, and the README's 200-car run 22.3-23.2 s -> 19.0 s; sim 10 cars 145 ->
 # 109 µs, 400 cars 4.0 -> 3.9 ms; docs/benchmarks.md). The classic kernel's loop has one iteration
 # per car, the sim kernel's one per sim car.
 CLASSIC_SERIAL_BELOW = 500

@@ -186,12 +186,6 @@ def lane_max(x):
 
 
 @ti.func
-def splat(x, W: ti.template()):
-    """A scalar in every lane."""
-    return ti.Vector([x for _ in ti.static(range(W))])
-
-
-@ti.func
 def row(m, i: ti.template()):
     """Component i of a vector: of every lane (a W-vector) for a lane matrix."""
     if ti.static(is_lane3(m)):
@@ -207,12 +201,6 @@ def vec3(x, y, z):
         return ti.Matrix.rows([x, y, z])
     else:
         return ti.Vector([x, y, z])
-
-
-@ti.func
-def const3(x, y, z, W: ti.template()):
-    """The same 3-vector (scalars) in every lane."""
-    return vec3(splat(x, W), splat(y, W), splat(z, W))
 
 
 @ti.func
