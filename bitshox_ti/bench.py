@@ -137,7 +137,10 @@ def measure(n: int, threads: int | None, repeats: int, numpy: bool, seed: int = 
     controls = _Controls(n, seed)
     fleet.set_controls(**controls.at(0.0))
     fleet.step(2 * STEPS_PER_LAUNCH)  # compiles (cache) and settles the cars on their springs
-    resident, peak = _rss_bytes(), _peak_rss_bytes()  # a stepping fleet allocates nothing more
+    resident = _rss_bytes()  # a stepping fleet allocates nothing more
+    # The peak counter (ru_maxrss) may lag the resident count by a few pages (Linux syncs per-thread
+    # RSS counters lazily): the peak is at least what is resident now.
+    peak = max(_peak_rss_bytes(), resident)
     start = _snapshot(fleet)
     sim_dt = STEPS_PER_LAUNCH * fleet.dt  # [s] per launch
     launches, rounds = _work(n, target_car_steps or CAR_STEPS, fleet.dt)

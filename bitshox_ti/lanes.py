@@ -17,10 +17,15 @@ so every lane computes exactly what a one-car step computes.
 
 Loads gather one column of W consecutive cars of a packed buffer (``layout``); a group's lanes past
 the end of the fleet read the last car and are never stored (``store*`` takes the lanes' mask).
+``load_w``/``store_w`` also take a lane group's local copy of a per-wheel buffer (``is_local``): a
+(4·columns, W) matrix, wheel w's column col in row w·columns + col, which LLVM keeps in registers
+and on the stack (a wheel loop's runtime index makes it a stack array, read and written W lanes at
+a time).
 """
 
 # No `from __future__ import annotations`: Taichi reads the ti.template() annotations as objects.
 import taichi as ti
+from taichi.lang.any_array import AnyArray
 from taichi.lang.expr import Expr
 
 LANE_CHOICES = (1, 4, 8)  # cars per lane group the classic kernel is built for (1: the scalar path)
@@ -38,6 +43,12 @@ def _shape(x) -> tuple:
 def is_lanes(x) -> bool:
     """True for a W-vector (a lane group's per-car scalar), false for one car's scalar."""
     return len(_shape(x)) == 1
+
+
+def is_local(a) -> bool:
+    """True for a lane group's local copy of a per-wheel buffer (module docstring), false for a
+    kernel's buffer argument."""
+    return not isinstance(a, AnyArray)
 
 
 def is_lane3(v) -> bool:
@@ -63,8 +74,11 @@ def load(a: ti.template(), c, col):
 
 @ti.func
 def load_w(a: ti.template(), c, w, col):
-    """a[c, w, col] of a (N, 4, columns) per-wheel buffer: a W-vector for lane ids c."""
-    if ti.static(is_lanes(c)):
+    """a[c, w, col] of a (N, 4, columns) per-wheel buffer: a W-vector for lane ids c (of a local
+    matrix, is_local: its row w·columns + col)."""
+    if ti.static(is_local(a)):
+        return ti.Vector([a[w * ti.static(_shape(a)[0] // 4) + col, k] for k in ti.static(range(c.n))])
+    elif ti.static(is_lanes(c)):
         return ti.Vector([a[c[k], w, col] for k in ti.static(range(c.n))])
     else:
         return a[c, w, col]
@@ -83,7 +97,7 @@ def load_n(a: ti.template(), c, col, n: ti.template()):
 def load3_w(a: ti.template(), c, w, col):
     """a[c, w, col:col+3]: a (3, W) lane 3-vector for lane ids c, one car's vec3 otherwise."""
     if ti.static(is_lanes(c)):
-        return ti.Matrix([[a[c[k], w, col + i] for k in ti.static(range(c.n))] for i in ti.static(range(3))])
+        return ti.Matrix.rows([load_w(a, c, w, col + i) for i in ti.static(range(3))])
     else:
         return ti.Vector([a[c, w, col], a[c, w, col + 1], a[c, w, col + 2]])
 
@@ -107,8 +121,12 @@ def store(a: ti.template(), c, mask, col, v):
 
 @ti.func
 def store_w(a: ti.template(), c, mask, w, col, v):
-    """a[c, w, col] = v where mask is set (per lane for lane ids c)."""
-    if ti.static(is_lanes(c)):
+    """a[c, w, col] = v where mask is set (per lane for lane ids c; of a local matrix, as load_w)."""
+    if ti.static(is_local(a)):
+        r = w * ti.static(_shape(a)[0] // 4) + col
+        for k in ti.static(range(c.n)):
+            a[r, k] = ti.select(mask[k], v[k], a[r, k])
+    elif ti.static(is_lanes(c)):
         for k in ti.static(range(c.n)):  # branch-free, as store
             a[c[k], w, col] = ti.select(mask[k], v[k], a[c[k], w, col])
     else:

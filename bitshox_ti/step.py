@@ -13,7 +13,8 @@ The kernel steps lane groups of ``lanes`` cars per loop iteration (:mod:`bitshox
 ``step_kernel(lanes)``, 8 by default), so LLVM vectorises the arithmetic across cars; ``lanes=1``
 is the scalar path. It is compiled with CLASSIC_COMPILE (fast math off), so every lane width gives
 the same bits. The stage functions take one car (``c`` an int, the sim kernel's use) or a lane
-group (``c`` the lanes' car ids, ``live`` their mask: only live lanes store anything).
+group (``c`` the lanes' car ids, ``live`` their mask: only live lanes store anything); a lane group
+keeps its wheels' state and outputs in local arrays for the launch (``lanes.is_local``).
 """
 
 import contextlib
@@ -260,6 +261,48 @@ def body_step(c, live, car_p: ti.template(), fl, wheel_o: ti.template(), pos, q,
     return pos, q, vel, omega, fl, bad
 
 
+@ti.func
+def copy_wheels(dst: ti.template(), src: ti.template(), c, mask, columns: ti.template()):
+    """dst = src for a lane group's wheels, between a per-wheel buffer and local values."""
+    for w in range(4):
+        for col in range(columns):
+            store_w(dst, c, mask, w, col, load_w(src, c, w, col))
+
+
+@ti.func
+def step_group(c, valid, live, fl, car_p: ti.template(), wheel_p: ti.template(), body: ti.template(),
+               wheel_s: ti.template(), ctrl: ti.template(), wheel_o: ti.template(), heights: ti.template(),
+               surfaces: ti.template(), surf_mu: ti.template(), cell, ox, oy, x_max, y_max, dt, n_steps):
+    """``n_steps`` physics steps of one car or lane group (its ``live`` lanes), the body state in
+    local variables meanwhile; stores the body state of the ``valid`` lanes and returns their flags.
+    wheel_s and wheel_o: the fleet's buffers, or the lane group's local copies (lanes.is_local)."""
+    pos, q, vel, omega = load_body(body, c)
+    # The controls hold for the whole launch: the steered wheels' direction is computed once.
+    steer = load(ctrl, c, L.STEER) * load(car_p, c, L.MAX_STEER)
+    heading_x = ti.cos(steer)
+    heading_y = ti.sin(steer)
+    for _ in range(n_steps):
+        x = row(pos, 0)
+        y = row(pos, 1)
+        off = live & ((x < ox) | (x > x_max) | (y < oy) | (y > y_max))
+        fl = ti.select(off, fl | L.OFF_TERRAIN, fl)  # frozen from here on
+        live &= off == 0
+        if not any_lane(live):
+            break
+        r = quat_to_matrix(q)
+        fresh = (fl & L.PLACED) != 0
+        f_s, t_s = suspension_stage(c, live, wheel_p, wheel_s, wheel_o, heights, surfaces, cell, ox, oy, pos, r,
+                                    fresh, dt)
+        f_t, t_t = tire_stage(c, live, car_p, wheel_p, wheel_s, wheel_o, ctrl, surf_mu, pos, r, vel, omega, f_s,
+                              steer, heading_x, heading_y, dt)
+        f_b, t_b = chassis_contact(c, car_p, heights, surfaces, surf_mu, cell, ox, oy, pos, r, vel, omega, dt)
+        pos, q, vel, omega, fl, bad = body_step(c, live, car_p, fl, wheel_o, pos, q, r, vel, omega, f_s + f_t + f_b,
+                                                t_s + t_t + t_b, dt)
+        live &= bad == 0
+    store_body(body, c, valid, pos, q, vel, omega)
+    return fl
+
+
 def _step_kernel(lanes: int, serial: bool):
     """The classic kernel over lane groups of ``lanes`` cars (a compile-time constant), its loop
     over the groups parallel or, for small fleets, serial."""
@@ -281,31 +324,24 @@ def _step_kernel(lanes: int, serial: bool):
                 fl = load_flags(flags, c)
                 live = valid & ((fl & (L.FROZEN | L.SIM)) == 0)  # sim cars: step_sim
                 if any_lane(live):
-                    pos, q, vel, omega = load_body(body, c)
-                    # The controls hold for the whole launch: the steered wheels' direction is computed once.
-                    steer = load(ctrl, c, L.STEER) * load(car_p, c, L.MAX_STEER)
-                    heading_x = ti.cos(steer)
-                    heading_y = ti.sin(steer)
-                    for _ in range(n_steps):
-                        x = row(pos, 0)
-                        y = row(pos, 1)
-                        off = live & ((x < ox) | (x > x_max) | (y < oy) | (y > y_max))
-                        fl = ti.select(off, fl | L.OFF_TERRAIN, fl)  # frozen from here on
-                        live &= off == 0
-                        if not any_lane(live):
-                            break
-                        r = quat_to_matrix(q)
-                        fresh = (fl & L.PLACED) != 0
-                        f_s, t_s = suspension_stage(c, live, wheel_p, wheel_s, wheel_o, heights, surfaces, cell, ox,
-                                                    oy, pos, r, fresh, dt)
-                        f_t, t_t = tire_stage(c, live, car_p, wheel_p, wheel_s, wheel_o, ctrl, surf_mu, pos, r, vel,
-                                              omega, f_s, steer, heading_x, heading_y, dt)
-                        f_b, t_b = chassis_contact(c, car_p, heights, surfaces, surf_mu, cell, ox, oy, pos, r, vel,
-                                                   omega, dt)
-                        pos, q, vel, omega, fl, bad = body_step(c, live, car_p, fl, wheel_o, pos, q, r, vel, omega,
-                                                                f_s + f_t + f_b, t_s + t_t + t_b, dt)
-                        live &= bad == 0
-                    store_body(body, c, valid, pos, q, vel, omega)
+                    if ti.static(lanes > 1):
+                        # The wheels' state and outputs live in local arrays during the launch: LLVM
+                        # keeps them in vector registers and the stack, where a store to a buffer
+                        # argument costs a scalar store per lane and reloads the buffers' addresses
+                        # and shapes (docs/benchmarks.md). Copied in for every lane (those past the
+                        # fleet's end read its last car), out for the valid ones.
+                        ws = ti.Matrix.zero(ti.f32, 4 * L.WHEEL_S, lanes)
+                        wo = ti.Matrix.zero(ti.f32, 4 * L.WHEEL_O, lanes)
+                        every = c >= 0
+                        copy_wheels(ws, wheel_s, c, every, L.WHEEL_S)
+                        copy_wheels(wo, wheel_o, c, every, L.WHEEL_O)
+                        fl = step_group(c, valid, live, fl, car_p, wheel_p, body, ws, ctrl, wo, heights, surfaces,
+                                        surf_mu, cell, ox, oy, x_max, y_max, dt, n_steps)
+                        copy_wheels(wheel_s, ws, c, valid, L.WHEEL_S)
+                        copy_wheels(wheel_o, wo, c, valid, L.WHEEL_O)
+                    else:
+                        fl = step_group(c, valid, live, fl, car_p, wheel_p, body, wheel_s, ctrl, wheel_o, heights,
+                                        surfaces, surf_mu, cell, ox, oy, x_max, y_max, dt, n_steps)
                     store_flags(flags, c, valid, fl)
 
     return step_kernel
