@@ -17,10 +17,13 @@ so every lane computes exactly what a one-car step computes.
 
 Loads gather one column of W consecutive cars of a packed buffer (``layout``); a group's lanes past
 the end of the fleet read the last car and are never stored (``store*`` takes the lanes' mask).
-``load_w``/``store_w`` also take a lane group's local copy of a per-wheel buffer (``is_local``): a
-(4·columns, W) matrix, wheel w's column col in row w·columns + col, which LLVM keeps in registers
-and on the stack (a wheel loop's runtime index makes it a stack array, read and written W lanes at
-a time).
+The loads and stores also take a local copy of a buffer's rows (``is_local``), which the kernels
+keep for a launch instead of storing to the buffer at every step: a per-wheel buffer's as a
+(4·columns, W) matrix for a lane group, a (4·columns,) vector for one car, wheel w's column col
+in row w·columns + col; a per-car buffer's as (columns, W) or (columns,). LLVM keeps them in
+registers and on the stack (a wheel loop's runtime index makes one a stack array, read and written
+W lanes at a time), where a store to a buffer argument costs a scalar store per lane and makes
+LLVM reload every buffer's address and shape.
 """
 
 # No `from __future__ import annotations`: Taichi reads the ti.template() annotations as objects.
@@ -46,8 +49,7 @@ def is_lanes(x) -> bool:
 
 
 def is_local(a) -> bool:
-    """True for a lane group's local copy of a per-wheel buffer (module docstring), false for a
-    kernel's buffer argument."""
+    """True for a local copy of a buffer's rows (module docstring), false for a kernel's buffer argument."""
     return not isinstance(a, AnyArray)
 
 
@@ -65,8 +67,12 @@ def lane_ids(c0, n, W: ti.template()):
 
 @ti.func
 def load(a: ti.template(), c, col):
-    """a[c, col] of a (N, columns) buffer: a W-vector for lane ids c."""
-    if ti.static(is_lanes(c)):
+    """a[c, col] of a (N, columns) buffer: a W-vector for lane ids c (of a local copy: its row col)."""
+    if ti.static(is_local(a) and is_lanes(c)):
+        return ti.Vector([a[col, k] for k in ti.static(range(c.n))])
+    elif ti.static(is_local(a)):
+        return a[col]
+    elif ti.static(is_lanes(c)):
         return ti.Vector([a[c[k], col] for k in ti.static(range(c.n))])
     else:
         return a[c, col]
@@ -76,8 +82,10 @@ def load(a: ti.template(), c, col):
 def load_w(a: ti.template(), c, w, col):
     """a[c, w, col] of a (N, 4, columns) per-wheel buffer: a W-vector for lane ids c (of a local
     matrix, is_local: its row w·columns + col)."""
-    if ti.static(is_local(a)):
+    if ti.static(is_local(a) and is_lanes(c)):
         return ti.Vector([a[w * ti.static(_shape(a)[0] // 4) + col, k] for k in ti.static(range(c.n))])
+    elif ti.static(is_local(a)):
+        return a[w * ti.static(_shape(a)[0] // 4) + col]
     elif ti.static(is_lanes(c)):
         return ti.Vector([a[c[k], w, col] for k in ti.static(range(c.n))])
     else:
@@ -99,7 +107,7 @@ def load3_w(a: ti.template(), c, w, col):
     if ti.static(is_lanes(c)):
         return ti.Matrix.rows([load_w(a, c, w, col + i) for i in ti.static(range(3))])
     else:
-        return ti.Vector([a[c, w, col], a[c, w, col + 1], a[c, w, col + 2]])
+        return ti.Vector([load_w(a, c, w, col + i) for i in ti.static(range(3))])
 
 
 @ti.func
@@ -110,8 +118,14 @@ def load_flags(a: ti.template(), c):
 
 @ti.func
 def store(a: ti.template(), c, mask, col, v):
-    """a[c, col] = v where mask is set (per lane for lane ids c)."""
-    if ti.static(is_lanes(c)):
+    """a[c, col] = v where mask is set (per lane for lane ids c; of a local copy, as load)."""
+    if ti.static(is_local(a) and is_lanes(c)):
+        for k in ti.static(range(c.n)):
+            a[col, k] = ti.select(mask[k], v[k], a[col, k])
+    elif ti.static(is_local(a)):
+        if mask:
+            a[col] = v
+    elif ti.static(is_lanes(c)):
         for k in ti.static(range(c.n)):  # branch-free: a masked lane writes back what is there
             a[c[k], col] = ti.select(mask[k], v[k], a[c[k], col])
     else:
@@ -122,10 +136,13 @@ def store(a: ti.template(), c, mask, col, v):
 @ti.func
 def store_w(a: ti.template(), c, mask, w, col, v):
     """a[c, w, col] = v where mask is set (per lane for lane ids c; of a local matrix, as load_w)."""
-    if ti.static(is_local(a)):
+    if ti.static(is_local(a) and is_lanes(c)):
         r = w * ti.static(_shape(a)[0] // 4) + col
         for k in ti.static(range(c.n)):
             a[r, k] = ti.select(mask[k], v[k], a[r, k])
+    elif ti.static(is_local(a)):
+        if mask:
+            a[w * ti.static(_shape(a)[0] // 4) + col] = v
     elif ti.static(is_lanes(c)):
         for k in ti.static(range(c.n)):  # branch-free, as store
             a[c[k], w, col] = ti.select(mask[k], v[k], a[c[k], w, col])

@@ -45,6 +45,7 @@ from .lanes import (
     row,
     scale,
     select_v,
+    store,
     store3_w,
     store_flags,
     store_n,
@@ -263,10 +264,17 @@ def body_step(c, live, car_p: ti.template(), fl, wheel_o: ti.template(), pos, q,
 
 @ti.func
 def copy_wheels(dst: ti.template(), src: ti.template(), c, mask, columns: ti.template()):
-    """dst = src for a lane group's wheels, between a per-wheel buffer and local values."""
+    """dst = src for a car's or a lane group's wheels, between a per-wheel buffer and its local copy."""
     for w in range(4):
         for col in range(columns):
             store_w(dst, c, mask, w, col, load_w(src, c, w, col))
+
+
+@ti.func
+def copy_car(dst: ti.template(), src: ti.template(), c, mask, columns: ti.template()):
+    """dst = src for a car's row, between a per-car buffer and its local copy."""
+    for col in range(columns):
+        store(dst, c, mask, col, load(src, c, col))
 
 
 @ti.func

@@ -18,6 +18,7 @@ import taichi as ti
 from . import layout as L
 from .aero import downforce, drag_force, rolling_torque
 from .body import GRAVITY, quat_to_matrix
+from .lanes import load, load_w, store, store_w
 from .pacejka import (
     V_STICK,
     abs_limit,
@@ -41,6 +42,8 @@ from .step import (
     TWO_PI,
     body_step,
     chassis_contact,
+    copy_car,
+    copy_wheels,
     finite,
     load_body,
     set_wvec3,
@@ -78,9 +81,9 @@ def suspension_stage(c, k, wheel_p: ti.template(), wheel_s: ti.template(), wheel
     # (a massless wheel in the air cannot carry the bar's force). Push-only, as the springs.
     for axle in ti.static(range(2)):
         left, right = 2 * axle, 2 * axle + 1
-        both = wheel_o[c, left, L.CONTACT] * wheel_o[c, right, L.CONTACT]
-        f_arb = anti_roll_force(sim_p[k, L.ANTI_ROLL + axle], wheel_o[c, left, L.COMPRESSION],
-                                wheel_o[c, right, L.COMPRESSION]) * both
+        both = load_w(wheel_o, c, left, L.CONTACT) * load_w(wheel_o, c, right, L.CONTACT)
+        f_arb = anti_roll_force(sim_p[k, L.ANTI_ROLL + axle], load_w(wheel_o, c, left, L.COMPRESSION),
+                                load_w(wheel_o, c, right, L.COMPRESSION)) * both
         for side, sign in ti.static(((left, 1.0), (right, -1.0))):
             n = wvec3(wheel_o, c, side, L.NORMAL)
             f = wvec3(wheel_o, c, side, L.F_SUSPENSION)
@@ -126,13 +129,13 @@ def gearbox(k, sim_p: ti.template(), sim_s: ti.template(), request, omega_d, dt)
     shift_down, never below first (the driveline's speed ω_d·G, not the engine's: a slipping
     clutch, launching or held back, neither upshifts nor keeps a gear too high); a request
     −1..n engages that gear. A shift opens the clutch for shift_time, in neutral."""
-    gear = ti.cast(sim_s[k, L.GEAR_NOW], ti.i32)
-    left = sim_s[k, L.SHIFT_LEFT]
+    gear = ti.cast(load(sim_s, k, L.GEAR_NOW), ti.i32)
+    left = load(sim_s, k, L.SHIFT_LEFT)
     n_gears = ti.cast(sim_p[k, L.N_GEARS], ti.i32)
     if left > 0.0:
         left -= dt
         if left <= 0.0:
-            gear = ti.cast(sim_s[k, L.GEAR_NEXT], ti.i32)
+            gear = ti.cast(load(sim_s, k, L.GEAR_NEXT), ti.i32)
     else:
         want = ti.math.clamp(request, -1, n_gears)
         if request == 0:
@@ -143,11 +146,11 @@ def gearbox(k, sim_p: ti.template(), sim_s: ti.template(), request, omega_d, dt)
             elif speed < sim_p[k, L.SHIFT_DOWN] and gear > 1:
                 want = gear - 1
         if want != gear:
-            sim_s[k, L.GEAR_NEXT] = ti.cast(want, ti.f32)
+            store(sim_s, k, True, L.GEAR_NEXT, ti.cast(want, ti.f32))
             left = sim_p[k, L.SHIFT_TIME]
             gear = ti.select(left > 0.0, 0, want)
-    sim_s[k, L.GEAR_NOW] = ti.cast(gear, ti.f32)
-    sim_s[k, L.SHIFT_LEFT] = ti.max(left, 0.0)
+    store(sim_s, k, True, L.GEAR_NOW, ti.cast(gear, ti.f32))
+    store(sim_s, k, True, L.SHIFT_LEFT, ti.max(left, 0.0))
     return gear, left > 0.0
 
 
@@ -160,9 +163,9 @@ def free_spin(c, k, w, wheel_p: ti.template(), wheel_s: ti.template(), simw_p: t
     step's change under the tire's torque (1.6 % at full load in third gear, 1.8 % across a locked
     diff in a 0.5 g turn: tests/test_sim_dynamics.py)."""
     inertia = simw_p[k, w, L.WHEEL_INERTIA]
-    j_eff = simw_o[k, w, L.J_EFF]
-    rolling = simw_o[k, w, L.V_X] / wheel_p[c, w, L.RADIUS]
-    return (inertia * wheel_s[c, w, L.SPIN_RATE] + (j_eff - inertia) * rolling) / j_eff
+    j_eff = load_w(simw_o, k, w, L.J_EFF)
+    rolling = load_w(simw_o, k, w, L.V_X) / wheel_p[c, w, L.RADIUS]
+    return (inertia * load_w(wheel_s, c, w, L.SPIN_RATE) + (j_eff - inertia) * rolling) / j_eff
 
 
 @ti.func
@@ -171,13 +174,13 @@ def powertrain_stage(c, k, wheel_p: ti.template(), wheel_s: ti.template(), ctrl:
     """Engine, clutch, gearbox and differentials (powertrain module): writes each wheel's drive
     torque (simw_o DRIVE_TORQUE) from this step's wheel speeds (free_spin) and effective inertias."""
     spin = ti.Vector([free_spin(c, k, w, wheel_p, wheel_s, simw_p, simw_o) for w in ti.static(range(4))])
-    omega_e = sim_s[k, L.ENGINE_SPEED]
+    omega_e = load(sim_s, k, L.ENGINE_SPEED)
     omega_d = 0.0  # the driveline's input speed, Σ k_w·ω_w, and its inverse inertia Σ k_w²/J_w
     inv_jd = 0.0
     for w in range(4):
         share = simw_p[k, w, L.DRIVE_SHARE]
         omega_d += share * spin[w]
-        inv_jd += share * share / simw_o[k, w, L.J_EFF]
+        inv_jd += share * share / load_w(simw_o, k, w, L.J_EFF)
     gear, shifting = gearbox(k, sim_p, sim_s, ti.cast(ctrl[c, L.GEAR], ti.i32), omega_d, dt)
     ratio = overall_ratio(k, sim_p, gear)
     idle = sim_p[k, L.IDLE]
@@ -191,18 +194,18 @@ def powertrain_stage(c, k, wheel_p: ti.template(), wheel_s: ti.template(), ctrl:
     t_c = sync_torque(omega_e + dt * t_e / inertia_e - ratio * omega_d,
                       1.0 / inertia_e + ratio * ratio * inv_jd * sim_p[k, L.EFFICIENCY],
                       engaged * sim_p[k, L.CLUTCH_MAX], dt)
-    sim_s[k, L.ENGINE_SPEED] = ti.max(omega_e + dt * (t_e - t_c) / inertia_e, 0.0)
-    sim_o[k, L.RPM] = omega_e * (60.0 / TWO_PI)
-    sim_o[k, L.GEAR_O] = ti.cast(gear, ti.f32)
-    sim_o[k, L.CLUTCH] = engaged
-    sim_o[k, L.ENGINE_TORQUE] = t_e
+    store(sim_s, k, True, L.ENGINE_SPEED, ti.max(omega_e + dt * (t_e - t_c) / inertia_e, 0.0))
+    store(sim_o, k, True, L.RPM, omega_e * (60.0 / TWO_PI))
+    store(sim_o, k, True, L.GEAR_O, ti.cast(gear, ti.f32))
+    store(sim_o, k, True, L.CLUTCH, engaged)
+    store(sim_o, k, True, L.ENGINE_TORQUE, t_e)
     t_out = ratio * t_c * sim_p[k, L.EFFICIENCY]
     front = simw_p[k, 0, L.DRIVE_SHARE] + simw_p[k, 1, L.DRIVE_SHARE]
     t_axle = ti.Vector([t_out * front, t_out * (1.0 - front)])
     # Centre differential (AWD: both axles driven): front-axle mean speed against the rear's.
     if front > 0.0 and front < 1.0:
-        inv_f = 0.25 * (1.0 / simw_o[k, 0, L.J_EFF] + 1.0 / simw_o[k, 1, L.J_EFF])
-        inv_r = 0.25 * (1.0 / simw_o[k, 2, L.J_EFF] + 1.0 / simw_o[k, 3, L.J_EFF])
+        inv_f = 0.25 * (1.0 / load_w(simw_o, k, 0, L.J_EFF) + 1.0 / load_w(simw_o, k, 1, L.J_EFF))
+        inv_r = 0.25 * (1.0 / load_w(simw_o, k, 2, L.J_EFF) + 1.0 / load_w(simw_o, k, 3, L.J_EFF))
         d = 0.5 * (spin[0] + spin[1] - spin[2] - spin[3])
         kind = ti.cast(sim_p[k, L.DIFF_CENTRE], ti.i32)
         tau = sync_torque(d, inv_f + inv_r, lock_limit(kind, sim_p[k, L.DIFF_CENTRE + 1], sim_p[k, L.DIFF_CENTRE + 2],
@@ -213,10 +216,10 @@ def powertrain_stage(c, k, wheel_p: ti.template(), wheel_s: ti.template(), ctrl:
         col = L.DIFF_FRONT + 3 * axle
         kind = ti.cast(sim_p[k, col], ti.i32)
         tau = sync_torque(spin[left] - spin[right],
-                          1.0 / simw_o[k, left, L.J_EFF] + 1.0 / simw_o[k, right, L.J_EFF],
+                          1.0 / load_w(simw_o, k, left, L.J_EFF) + 1.0 / load_w(simw_o, k, right, L.J_EFF),
                           lock_limit(kind, sim_p[k, col + 1], sim_p[k, col + 2], t_axle[axle]), dt)
-        simw_o[k, left, L.DRIVE_TORQUE] = 0.5 * t_axle[axle] - tau
-        simw_o[k, right, L.DRIVE_TORQUE] = 0.5 * t_axle[axle] + tau
+        store_w(simw_o, k, True, left, L.DRIVE_TORQUE, 0.5 * t_axle[axle] - tau)
+        store_w(simw_o, k, True, right, L.DRIVE_TORQUE, 0.5 * t_axle[axle] + tau)
 
 
 @ti.func
@@ -232,7 +235,7 @@ def tire_stage(c, k, car_p: ti.template(), wheel_p: ti.template(), wheel_s: ti.t
     n_contact = 0.0
     n_braked = 0.0
     for w in range(4):
-        contact = wheel_o[c, w, L.CONTACT]
+        contact = load_w(wheel_o, c, w, L.CONTACT)
         n_contact += contact
         braked = brake * simw_p[k, w, L.BRAKE_TORQUE] + handbrake * simw_p[k, w, L.HANDBRAKE_TORQUE] > 0.0
         n_braked += ti.select(braked, contact, 0.0)
@@ -247,7 +250,7 @@ def tire_stage(c, k, car_p: ti.template(), wheel_p: ti.template(), wheel_s: ti.t
     # velocity instead: it holds nothing, so it rolls with the body (which the braked wheels may
     # hold) rather than toward where the step's other forces alone would take it.
     for w in range(4):
-        contact = wheel_o[c, w, L.CONTACT]
+        contact = load_w(wheel_o, c, w, L.CONTACT)
         steered = wheel_p[c, w, L.STEERED] != 0.0
         n = wvec3(wheel_o, c, w, L.NORMAL)
         p = contact_forward(r @ ti.select(steered, heading, ti.Vector([1.0, 0.0, 0.0])), n)
@@ -258,46 +261,46 @@ def tire_stage(c, k, car_p: ti.template(), wheel_p: ti.template(), wheel_s: ti.t
         v_x = ti.select(free and ti.abs(v.dot(p)) < V_STICK, v_now.dot(p), v.dot(p))
         v_y = v.dot(z)
         f_z = wvec3(wheel_o, c, w, L.F_SUSPENSION).norm()
-        surface = ti.max(ti.cast(wheel_o[c, w, L.SURFACE], ti.i32), 0)
+        surface = ti.max(ti.cast(load_w(wheel_o, c, w, L.SURFACE), ti.i32), 0)
         mu_fz = load_mu(wheel_p[c, w, L.FRICTION] * tire_tab[surface, L.MF_D], f_z, simw_p[k, w, L.NOMINAL_LOAD],
                         sim_p[k, L.LOAD_SENSITIVITY]) * f_z * contact
         radius = wheel_p[c, w, L.RADIUS]
-        kappa = slip_ratio(wheel_s[c, w, L.SPIN_RATE], radius, v_x)
+        kappa = slip_ratio(load_w(wheel_s, c, w, L.SPIN_RATE), radius, v_x)
         tan_a = slip_angle_tan(v_y, v_x)
         secant = slip_secant(ti.sqrt(kappa * kappa + tan_a * tan_a), tire_tab[surface, L.MF_B],
                              tire_tab[surface, L.MF_C], tire_tab[surface, L.MF_E], mu_fz)
         set_wvec3(wheel_o, c, w, L.FORWARD, p)
-        wheel_o[c, w, L.GRIP] = mu_fz
-        wheel_o[c, w, L.STEER_ANGLE] = ti.select(steered, steer, 0.0)
-        simw_o[k, w, L.V_X] = v_x
-        simw_o[k, w, L.V_Y] = v_y
-        simw_o[k, w, L.SECANT] = secant
-        simw_o[k, w, L.J_EFF] = simw_p[k, w, L.WHEEL_INERTIA] + added_inertia(radius, secant / slip_speed(v_x),
-                                                                              share_x, dt)
+        store_w(wheel_o, c, True, w, L.GRIP, mu_fz)
+        store_w(wheel_o, c, True, w, L.STEER_ANGLE, ti.select(steered, steer, 0.0))
+        store_w(simw_o, k, True, w, L.V_X, v_x)
+        store_w(simw_o, k, True, w, L.V_Y, v_y)
+        store_w(simw_o, k, True, w, L.SECANT, secant)
+        j_eff = simw_p[k, w, L.WHEEL_INERTIA] + added_inertia(radius, secant / slip_speed(v_x), share_x, dt)
+        store_w(simw_o, k, True, w, L.J_EFF, j_eff)
     powertrain_stage(c, k, wheel_p, wheel_s, ctrl, sim_p, simw_p, sim_s, sim_o, simw_o, dt)
     anti_lock = sim_p[k, L.ABS] != 0.0
     force = ti.Vector([0.0, 0.0, 0.0])
     torque = ti.Vector([0.0, 0.0, 0.0])
     for w in range(4):
-        contact = wheel_o[c, w, L.CONTACT]
-        surface = ti.max(ti.cast(wheel_o[c, w, L.SURFACE], ti.i32), 0)
+        contact = load_w(wheel_o, c, w, L.CONTACT)
+        surface = ti.max(ti.cast(load_w(wheel_o, c, w, L.SURFACE), ti.i32), 0)
         b, cc, e = tire_tab[surface, L.MF_B], tire_tab[surface, L.MF_C], tire_tab[surface, L.MF_E]
         radius = wheel_p[c, w, L.RADIUS]
         inertia = simw_p[k, w, L.WHEEL_INERTIA]
-        v_x = simw_o[k, w, L.V_X]
+        v_x = load_w(simw_o, k, w, L.V_X)
         speed = slip_speed(v_x)
-        grip = wheel_o[c, w, L.GRIP]
-        drive = simw_o[k, w, L.DRIVE_TORQUE]
-        omega_w = wheel_s[c, w, L.SPIN_RATE]
+        grip = load_w(wheel_o, c, w, L.GRIP)
+        drive = load_w(simw_o, k, w, L.DRIVE_TORQUE)
+        omega_w = load_w(wheel_s, c, w, L.SPIN_RATE)
         f_z = wvec3(wheel_o, c, w, L.F_SUSPENSION).norm()
-        tan_a = slip_angle_tan(simw_o[k, w, L.V_Y], v_x)
+        tan_a = slip_angle_tan(load_w(simw_o, k, w, L.V_Y), v_x)
         braking = brake * simw_p[k, w, L.BRAKE_TORQUE]
         rolling = handbrake * simw_p[k, w, L.HANDBRAKE_TORQUE] + rolling_torque(tire_tab[surface, L.ROLLING], f_z,
                                                                                 radius) * contact
         # Wheel and tire implicit together (pacejka.tire_step) along the curve's secant: first at
         # the step's start slip, then again at the slip that gave (the secant of a concave curve
         # converges from there), so the force follows the curve through fast slip changes.
-        secant = simw_o[k, w, L.SECANT]
+        secant = load_w(simw_o, k, w, L.SECANT)
         omega_new, f_x, applied, kappa = 0.0, 0.0, 0.0, 0.0
         for n_pass in ti.static(range(2)):
             if ti.static(n_pass > 0):
@@ -313,7 +316,7 @@ def tire_stage(c, k, car_p: ti.template(), wheel_p: ti.template(), wheel_s: ti.t
         # more than stops the slip within the step (the low-speed regime); the pair inside the
         # friction circle μ·F_z.
         _f_x_curve, f_y = combined_force(kappa, tan_a, b, cc, e, grip)
-        f_y = stop_limit(f_y, simw_o[k, w, L.V_Y], share, dt)
+        f_y = stop_limit(f_y, load_w(simw_o, k, w, L.V_Y), share, dt)
         scale = ti.min(1.0, grip / ti.max(ti.sqrt(f_x * f_x + f_y * f_y), 1e-9))
         f_x *= scale
         f_y *= scale
@@ -323,13 +326,13 @@ def tire_stage(c, k, car_p: ti.template(), wheel_p: ti.template(), wheel_s: ti.t
         set_wvec3(wheel_o, c, w, L.F_THROTTLE, p * f_x)
         set_wvec3(wheel_o, c, w, L.F_LATERAL, z * f_y)
         set_wvec3(wheel_o, c, w, L.F_BRAKE, ti.Vector([0.0, 0.0, 0.0]))
-        wheel_s[c, w, L.SPIN_RATE] = omega_new
-        wheel_s[c, w, L.SPIN] = ti.math.mod(wheel_s[c, w, L.SPIN] + omega_new * dt, TWO_PI)
-        simw_o[k, w, L.SLIP_RATIO] = kappa
-        simw_o[k, w, L.SLIP_ANGLE] = ti.atan2(tan_a, 1.0)
-        simw_o[k, w, L.F_LONG] = f_x
-        simw_o[k, w, L.F_LAT] = f_y
-        simw_o[k, w, L.RESIST_TORQUE] = applied
+        store_w(wheel_s, c, True, w, L.SPIN_RATE, omega_new)
+        store_w(wheel_s, c, True, w, L.SPIN, ti.math.mod(load_w(wheel_s, c, w, L.SPIN) + omega_new * dt, TWO_PI))
+        store_w(simw_o, k, True, w, L.SLIP_RATIO, kappa)
+        store_w(simw_o, k, True, w, L.SLIP_ANGLE, ti.atan2(tan_a, 1.0))
+        store_w(simw_o, k, True, w, L.F_LONG, f_x)
+        store_w(simw_o, k, True, w, L.F_LAT, f_y)
+        store_w(simw_o, k, True, w, L.RESIST_TORQUE, applied)
         force += f
         # The tire force acts at the contact point (the massless wheel passes its whole moment to
         # the body; at the wheel centre the load transfer would be m·a·(h − r)/L, not m·a·h/L), less
@@ -346,12 +349,12 @@ def tire_stage(c, k, car_p: ti.template(), wheel_p: ti.template(), wheel_s: ti.t
 def clear_non_finite_sim(sim_o: ti.template(), simw_o: ti.template(), k):
     """Zero a diverged sim car's non-finite outputs, so no NaN reaches a recording."""
     for j in range(L.SIM_O):
-        if not finite(sim_o[k, j]):
-            sim_o[k, j] = 0.0
+        if not finite(load(sim_o, k, j)):
+            store(sim_o, k, True, j, 0.0)
     for w in ti.static(range(4)):
         for j in range(L.SIMW_O):
-            if not finite(simw_o[k, w, j]):
-                simw_o[k, w, j] = 0.0
+            if not finite(load_w(simw_o, k, w, j)):
+                store_w(simw_o, k, True, w, j, 0.0)
 
 
 def _sim_step_kernel(serial: bool):
@@ -367,30 +370,50 @@ def _sim_step_kernel(serial: bool):
         ti.loop_config(serialize=serial)
         for k in range(sim_idx.shape[0]):
             c = sim_idx[k]
-            pos, q, vel, omega = load_body(body, c)
-            steer = ctrl[c, L.STEER] * car_p[c, L.MAX_STEER]
-            heading = ti.Vector([ti.cos(steer), ti.sin(steer), 0.0])
-            s = 0
-            while s < n_steps and (flags[c] & L.FROZEN) == 0:
-                if pos[0] < ox or pos[0] > x_max or pos[1] < oy or pos[1] > y_max:
-                    flags[c] |= L.OFF_TERRAIN
-                else:
-                    r = quat_to_matrix(q)
-                    fresh = (flags[c] & L.PLACED) != 0
-                    f_s, t_s = suspension_stage(c, k, wheel_p, wheel_s, wheel_o, sim_p, heights, surfaces, cell, ox,
-                                                oy, pos, r, heading, fresh, dt)
-                    f_a, t_a = aero_stage(c, k, car_p, wheel_p, sim_p, r, vel)
-                    f_t, t_t = tire_stage(c, k, car_p, wheel_p, wheel_s, wheel_o, ctrl, sim_p, simw_p, sim_s, sim_o,
-                                          simw_o, tire_tab, pos, r, vel, omega, f_s + f_a, steer, heading, dt)
-                    f_b, t_b = chassis_contact(c, car_p, heights, surfaces, surf_mu, cell, ox, oy, pos, r, vel, omega,
-                                               dt)
-                    pos, q, vel, omega, fl, bad = body_step(c, True, car_p, flags[c], wheel_o, pos, q, r, vel, omega,
-                                                            f_s + f_a + f_t + f_b, t_s + t_a + t_t + t_b, dt)
-                    flags[c] = fl
-                    if bad:
-                        clear_non_finite_sim(sim_o, simw_o, k)
-                s += 1
-            store_body(body, c, True, pos, q, vel, omega)
+            fl = flags[c]
+            if (fl & L.FROZEN) == 0:
+                # The car's dynamic state and outputs live in local arrays during the launch (as the
+                # classic kernel's lane groups do, step.py): a store to a buffer argument makes LLVM
+                # reload every buffer's address and shape.
+                wo = ti.Vector.zero(ti.f32, 4 * L.WHEEL_O)
+                ws = ti.Vector.zero(ti.f32, 4 * L.WHEEL_S)
+                swo = ti.Vector.zero(ti.f32, 4 * L.SIMW_O)
+                ss = ti.Vector.zero(ti.f32, L.SIM_S)
+                so = ti.Vector.zero(ti.f32, L.SIM_O)
+                copy_wheels(wo, wheel_o, c, True, L.WHEEL_O)
+                copy_wheels(ws, wheel_s, c, True, L.WHEEL_S)
+                copy_wheels(swo, simw_o, k, True, L.SIMW_O)
+                copy_car(ss, sim_s, k, True, L.SIM_S)
+                copy_car(so, sim_o, k, True, L.SIM_O)
+                pos, q, vel, omega = load_body(body, c)
+                steer = ctrl[c, L.STEER] * car_p[c, L.MAX_STEER]
+                heading = ti.Vector([ti.cos(steer), ti.sin(steer), 0.0])
+                s = 0
+                while s < n_steps and (fl & L.FROZEN) == 0:
+                    if pos[0] < ox or pos[0] > x_max or pos[1] < oy or pos[1] > y_max:
+                        fl |= L.OFF_TERRAIN
+                    else:
+                        r = quat_to_matrix(q)
+                        fresh = (fl & L.PLACED) != 0
+                        f_s, t_s = suspension_stage(c, k, wheel_p, ws, wo, sim_p, heights, surfaces, cell, ox, oy, pos,
+                                                    r, heading, fresh, dt)
+                        f_a, t_a = aero_stage(c, k, car_p, wheel_p, sim_p, r, vel)
+                        f_t, t_t = tire_stage(c, k, car_p, wheel_p, ws, wo, ctrl, sim_p, simw_p, ss, so, swo, tire_tab,
+                                              pos, r, vel, omega, f_s + f_a, steer, heading, dt)
+                        f_b, t_b = chassis_contact(c, car_p, heights, surfaces, surf_mu, cell, ox, oy, pos, r, vel,
+                                                   omega, dt)
+                        pos, q, vel, omega, fl, bad = body_step(c, True, car_p, fl, wo, pos, q, r, vel, omega,
+                                                                f_s + f_a + f_t + f_b, t_s + t_a + t_t + t_b, dt)
+                        if bad:
+                            clear_non_finite_sim(so, swo, k)
+                    s += 1
+                store_body(body, c, True, pos, q, vel, omega)
+                copy_wheels(wheel_o, wo, c, True, L.WHEEL_O)
+                copy_wheels(wheel_s, ws, c, True, L.WHEEL_S)
+                copy_wheels(simw_o, swo, k, True, L.SIMW_O)
+                copy_car(sim_s, ss, k, True, L.SIM_S)
+                copy_car(sim_o, so, k, True, L.SIM_O)
+                flags[c] = fl
 
     return sim_step_kernel
 
