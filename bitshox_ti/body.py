@@ -23,6 +23,8 @@ from .lanes import (
     gather,
     gather1,
     is_lane3,
+    load,
+    local_rows,
     norm,
     normalized,
     rotate,
@@ -30,6 +32,7 @@ from .lanes import (
     row,
     scale,
     select_v,
+    store,
     vec3,
     zero3,
 )
@@ -133,28 +136,39 @@ def box_contact(heights: ti.template(), surfaces: ti.template(), surf_mu: ti.tem
     torque = zero3(pos)
     # Corners below the ground share the friction cap: each may stop 1/n of its point's motion.
     n_in = ti.cast(row(pos, 0) * 0.0, ti.i32)
+    every = n_in == 0  # every lane
+    # Each corner's ground (touching, height, normal), kept for the force pass: rows 5·corner + k.
+    ground = local_rows(pos, 40)
     for corner in range(8):
         p = pos + rotate(r, corner_offset(box_center, box_half, corner))
-        inside, h, _n = terrain_height(heights, cell, ox, oy, row(p, 0), row(p, 1))
-        n_in += ti.select((inside != 0) & (row(p, 2) < h), 1, 0)
+        inside, h, n = terrain_height(heights, cell, ox, oy, row(p, 0), row(p, 1))
+        touch = (inside != 0) & (row(p, 2) < h)
+        n_in += ti.select(touch, 1, 0)
+        store(ground, n_in, every, 5 * corner, ti.cast(touch, ti.f32))
+        store(ground, n_in, every, 5 * corner + 1, h)
+        for i in ti.static(range(3)):
+            store(ground, n_in, every, 5 * corner + 2 + i, row(n, i))
     if any_lane(n_in > 0):
         for corner in range(8):
-            arm = rotate(r, corner_offset(box_center, box_half, corner))
-            p = pos + arm
-            inside, h, n = terrain_height(heights, cell, ox, oy, row(p, 0), row(p, 1))
-            touch = (inside != 0) & (row(p, 2) < h)
-            depth = (h - row(p, 2)) * row(n, 2)
-            v = vel + cross(omega, arm)
-            vn = dot(v, n)
-            fn = ti.max(k * depth - c * vn, 0.0)
-            vt = v - scale(n, vn)
-            speed = norm(vt)
-            t_dir = normalized(vt, 1e-12)
-            share = 1.0 / (n_in * inv_mass_at(arm, t_dir, r, inv_mass, inv_inertia))
-            surface = terrain_surface(surfaces, cell, ox, oy, row(p, 0), row(p, 1))
-            ft = stop_limit(BODY_FRICTION * gather1(surf_mu, surface) * fn, speed, share, dt)
-            f = scale(n, fn) - scale(t_dir, ft)
-            # Only the corners below the ground push (the others' values are discarded, not added).
-            force = select_v(touch, force + f, force)
-            torque = select_v(touch, torque + cross(arm, f), torque)
+            touch = load(ground, n_in, 5 * corner) != 0.0
+            if any_lane(touch):  # the force pass only for corners some lane has below the ground
+                arm = rotate(r, corner_offset(box_center, box_half, corner))
+                p = pos + arm
+                h = load(ground, n_in, 5 * corner + 1)
+                n = vec3(load(ground, n_in, 5 * corner + 2), load(ground, n_in, 5 * corner + 3),
+                         load(ground, n_in, 5 * corner + 4))
+                depth = (h - row(p, 2)) * row(n, 2)
+                v = vel + cross(omega, arm)
+                vn = dot(v, n)
+                fn = ti.max(k * depth - c * vn, 0.0)
+                vt = v - scale(n, vn)
+                speed = norm(vt)
+                t_dir = normalized(vt, 1e-12)
+                share = 1.0 / (n_in * inv_mass_at(arm, t_dir, r, inv_mass, inv_inertia))
+                surface = terrain_surface(surfaces, cell, ox, oy, row(p, 0), row(p, 1))
+                ft = stop_limit(BODY_FRICTION * gather1(surf_mu, surface) * fn, speed, share, dt)
+                f = scale(n, fn) - scale(t_dir, ft)
+                # Only the corners below the ground push (the others' values are discarded, not added).
+                force = select_v(touch, force + f, force)
+                torque = select_v(touch, torque + cross(arm, f), torque)
     return force, torque

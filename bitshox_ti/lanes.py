@@ -323,3 +323,13 @@ def zeros(like):
 def div3(v, s):
     """v / s, component by component (s a W-vector for lane 3-vectors)."""
     return vec3(row(v, 0) / s, row(v, 1) / s, row(v, 2) / s)
+
+
+@ti.func
+def local_rows(like, rows: ti.template()):
+    """A zeroed local array of ``rows`` values per car, shaped for ``like``'s cars (a lane group's
+    3-vector or one car's): (rows, W) or (rows,); read and written with load/store (is_local)."""
+    if ti.static(is_lane3(like)):
+        return ti.Matrix.zero(ti.f32, rows, ti.static(_shape(like)[1]))
+    else:
+        return ti.Vector.zero(ti.f32, rows)
