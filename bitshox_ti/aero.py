@@ -10,13 +10,15 @@ so that a car at rest feels none.
 
 import taichi as ti
 
+from .lanes import norm, scale
+
 AIR_DENSITY = 1.225  # [kg/m³] ISA sea level, 15 °C (ISO 2533)
 
 
 @ti.func
 def drag_force(vel, half_rho_cda):
     """−½·ρ·C_d·A·|v|·v [N]; ``half_rho_cda`` = ½·ρ·C_d·A [kg/m]."""
-    return -half_rho_cda * vel.norm() * vel
+    return scale(vel, -half_rho_cda * norm(vel))
 
 
 @ti.func

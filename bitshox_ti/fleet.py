@@ -236,9 +236,9 @@ class Fleet:
 
     @property
     def lanes(self) -> int:
-        """Cars the classic kernel steps together per thread iteration (SIMD lanes, see
-        ``bitshox_ti.lanes``); 1 is the scalar path. Results are bit-identical for every value;
-        each value compiles its own kernel once."""
+        """Cars the step kernels (classic and sim) step together per thread iteration (SIMD lanes,
+        see ``bitshox_ti.lanes``); 1 is the scalar path. Results are bit-identical for every value;
+        each value compiles its own kernels once."""
         return self._lanes
 
     @lanes.setter
@@ -403,7 +403,7 @@ class Fleet:
         if len(self.sim_idx):
             from .step_sim import sim_step_kernel  # compiled only for fleets with sim cars
 
-            launch(sim_step_kernel(serial=len(self.sim_idx) < SIM_SERIAL_BELOW), self.car_p, self.wheel_p, self.body,
+            launch(sim_step_kernel(self._lanes, serial=len(self.sim_idx) < SIM_SERIAL_BELOW), self.car_p, self.wheel_p, self.body,
                    self.wheel_s, self.ctrl, self.flags, self.wheel_o, self.sim_idx, self.sim_p, self.simw_p, self.sim_s,
                    self.sim_o, self.simw_o, self._heights, self._surfaces, self._surf_mu, self._tire_tab, *grid)
         self.steps += int(n)

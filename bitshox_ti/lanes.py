@@ -333,3 +333,10 @@ def local_rows(like, rows: ti.template()):
         return ti.Matrix.zero(ti.f32, rows, ti.static(_shape(like)[1]))
     else:
         return ti.Vector.zero(ti.f32, rows)
+
+
+@ti.func
+def unit_x(like):
+    """(1, 0, 0), shaped like the 3-vector ``like`` (a lane group's or one car's)."""
+    z = zeros(row(like, 0))
+    return vec3(z + 1.0, z, z)

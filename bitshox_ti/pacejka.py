@@ -140,7 +140,7 @@ def tire_step(omega, inertia, radius, v_x, drive, resist, k, mass_share, grip, d
     (k·Δt/m_s) on a slope); otherwise the tire slips along its Magic Formula secant k."""
     w_s, f_s, t_s = wheel_step(omega, inertia, radius, v_x, drive, resist, K_STICK, mass_share, dt)
     w_k, f_k, t_k = wheel_step(omega, inertia, radius, v_x, drive, resist, k, mass_share, dt)
-    stick = ti.abs(v_x) < V_STICK and ti.abs(f_s) <= grip
+    stick = (ti.abs(v_x) < V_STICK) & (ti.abs(f_s) <= grip)
     return ti.select(stick, w_s, w_k), ti.select(stick, f_s, f_k), ti.select(stick, t_s, t_k)
 
 

@@ -25,6 +25,8 @@ would equalise their speeds within the step, limited to preload + (bias − 1)/(
 
 import taichi as ti
 
+from .lanes import lane_max, load
+
 IDLE_BAND = 0.1  # the idle governor's band, as a fraction of idle speed
 DIFF_OPEN = 0  # differential type codes, as packed (spec.DiffType order)
 DIFF_LOCKED = 1
@@ -34,15 +36,16 @@ LOCKED_LIMIT = 1e9  # [N·m] a locked differential's locking torque limit (unlim
 
 @ti.func
 def curve_torque(p: ti.template(), row, col_n, col_x, col_y, x):
-    """Linear interpolation in a table of up to 16 points (x increasing), flat beyond its ends."""
-    n = ti.cast(p[row, col_n], ti.i32)
-    y = p[row, col_y]
-    for k in range(1, n):
-        x0 = p[row, col_x + k - 1]
-        x1 = p[row, col_x + k]
-        if x > x0:
-            t = ti.min((x - x0) / (x1 - x0), 1.0)
-            y = p[row, col_y + k - 1] + t * (p[row, col_y + k] - p[row, col_y + k - 1])
+    """Linear interpolation in a table of up to 16 points (x increasing), flat beyond its ends: row
+    ``row`` of ``p`` (a lane group's rows: lanes.load)."""
+    n = ti.cast(load(p, row, col_n), ti.i32)
+    y = load(p, row, col_y)
+    for k in range(1, lane_max(n)):
+        x0 = load(p, row, col_x + k - 1)
+        x1 = load(p, row, col_x + k)
+        t = ti.min((x - x0) / (x1 - x0), 1.0)
+        y0 = load(p, row, col_y + k - 1)
+        y = ti.select((k < n) & (x > x0), y0 + t * (load(p, row, col_y + k) - y0), y)
     return y
 
 

@@ -11,7 +11,7 @@ documented in :mod:`bitshox_ti.terrain`.
 # No `from __future__ import annotations`: Taichi reads the ti.template() annotations as objects.
 import taichi as ti
 
-from .lanes import any_lane, gather, lane_max, row, vec3
+from .lanes import any_lane, div3, gather, lane_max, normalized, row, scale, select_v, vec3, zero3
 from .terrain import EDGE_SLACK
 
 # Below this speed [cells per metre of ray] a ray is treated as not moving along that axis, which
@@ -252,20 +252,26 @@ def tire_profile(heights: ti.template(), surfaces: ti.template(), cell, ox, oy, 
     line_x = ti.select(ux > 0.0, ti.cast(ti.floor(gxa), ti.i32) + 1, ti.cast(ti.ceil(gxa), ti.i32) - 1)
     line_y = ti.select(uy > 0.0, ti.cast(ti.floor(gya), ti.i32) + 1, ti.cast(ti.ceil(gya), ti.i32) - 1)
     n_segments = ti.select(inside, ti.cast((t_hi - t_lo) * (ti.abs(ux) + ti.abs(uy)), ti.i32) + 4, 0)
-    found = 0
-    best = 0.0
-    t_best = 0.0
-    surface = 0
+    found = n_segments * 0
+    best = radius * 0.0
+    t_best = radius * 0.0
+    surface = found
     t_a = t_lo
-    for _ in range(n_segments):
+    active = n_segments > 0
+    for s in range(lane_max(n_segments)):
+        active &= s < n_segments
         t_x, t_y, t_b, i, j, u0, v0, t_c = _walk_segment(gx0, gy0, ux, uy, move_x, move_y, inv_x, inv_y, line_x,
                                                           line_y, t_a, t_hi, t_hi, nx, ny)
         g1, s1 = _profile_piece(heights, i, j, u0, v0, ux, uy, radius, t_a, t_c)
         g2, s2 = _profile_piece(heights, i, j, u0, v0, ux, uy, radius, t_c, t_b)
         g, t_g = ti.select(g2 > g1, g2, g1), ti.select(g2 > g1, s2, s1)
-        if found == 0 or g > best:
-            found, best, t_best, surface = 1, g, t_g, surfaces[i, j]
-        if t_b >= t_hi:
+        better = active & ((found == 0) | (g > best))
+        found = ti.select(better, 1, found)
+        best = ti.select(better, g, best)
+        t_best = ti.select(better, t_g, t_best)
+        surface = ti.select(better, gather(surfaces, i, j), surface)
+        active &= t_b < t_hi
+        if not any_lane(active):
             break
         line_x += ti.select(t_x <= t_b, step_x, 0)
         line_y += ti.select(t_y <= t_b, step_y, 0)
@@ -297,40 +303,48 @@ def tire_contact(heights: ti.template(), surfaces: ti.template(), cell, ox, oy, 
     directions). Returns (hit, L [m], point, normal, surface) of the section that sets L; on a
     miss (0, rest, 0, 0, 0).
     """
-    hit = 0
+    hit = ti.cast(rest * 0.0, ti.i32)
     best = rest
-    point = ti.math.vec3(0.0)
-    normal = ti.math.vec3(0.0)
-    surface = 0
-    heading = ti.Vector([forward.x, forward.y]).normalized(1e-12)
+    point = zero3(mount)
+    normal = zero3(mount)
+    surface = hit
+    fx, fy = row(forward, 0), row(forward, 1)
+    inv = 1.0 / (ti.sqrt(fx * fx + fy * fy) + 1e-12)  # the heading, as Vector.normalized(1e-12)
+    hx, hy = inv * fx, inv * fy
     n = ti.max(sections, 1)
-    tied = 0  # sections within LIFT_TOLERANCE of the best: their contacts are averaged (on flat
-    point_sum = ti.math.vec3(0.0)  # ground every section ties, and the force must act at the
-    normal_sum = ti.math.vec3(0.0)  # tire's middle, not at its first edge)
-    for j in range(n):
-        o = mount + ti.select(n > 1, width * (j / ti.max(n - 1, 1) - 0.5), 0.0) * side
+    tied = hit  # sections within LIFT_TOLERANCE of the best: their contacts are averaged (on flat
+    point_sum = zero3(mount)  # ground every section ties, and the force must act at the tire's
+    normal_sum = zero3(mount)  # middle, not at its first edge)
+    circle = (sections > 0) & (row(axis, 2) < -0.5)  # the strut points down: the centre rises as L shrinks
+    for j in range(lane_max(n)):
+        section = j < n
+        o = mount + scale(side, ti.select(n > 1, width * (j / ti.max(n - 1, 1) - 0.5), 0.0))
         h_j, t0, p_j, n_j, s_j = raycast(heights, surfaces, cell, ox, oy, o, axis, rest + radius)
         base = ti.select(h_j != 0, t0 - radius, rest)
         l_j = base
-        if sections > 0 and axis.z < -0.5:  # the strut points down: the centre rises as L shrinks
-            centre = o + axis * base
-            found, z_need, x_c, sf = tire_profile(heights, surfaces, cell, ox, oy, centre.x, centre.y, heading.x,
-                                                  heading.y, radius)
-            if found != 0 and z_need > centre.z + LIFT_TOLERANCE:
-                contact = ti.Vector([centre.x + x_c * heading.x, centre.y + x_c * heading.y,
-                                     z_need - ti.sqrt(ti.max(radius * radius - x_c * x_c, 0.0))])
-                h_j, l_j, p_j, s_j = 1, (z_need - o.z) / axis.z, contact, sf
-                n_j = (ti.Vector([centre.x, centre.y, z_need]) - contact).normalized(1e-12)
-        if h_j != 0:
-            if hit == 0 or l_j < best - LIFT_TOLERANCE:
-                hit, best, point, normal, surface = 1, l_j, p_j, n_j, s_j
-                tied, point_sum, normal_sum = 1, p_j, n_j
-            elif l_j <= best + LIFT_TOLERANCE:
-                tied += 1
-                point_sum += p_j
-                normal_sum += n_j
-                best = ti.min(best, l_j)
-    if tied > 1:
-        point = point_sum / tied
-        normal = normal_sum.normalized(1e-12)
+        if any_lane(section & circle):
+            centre = o + scale(axis, base)
+            cx, cy, cz = row(centre, 0), row(centre, 1), row(centre, 2)
+            found, z_need, x_c, sf = tire_profile(heights, surfaces, cell, ox, oy, cx, cy, hx, hy, radius)
+            lift = circle & (found != 0) & (z_need > cz + LIFT_TOLERANCE)
+            contact = vec3(cx + x_c * hx, cy + x_c * hy, z_need - ti.sqrt(ti.max(radius * radius - x_c * x_c, 0.0)))
+            h_j = ti.select(lift, 1, h_j)
+            l_j = ti.select(lift, (z_need - row(o, 2)) / row(axis, 2), l_j)
+            p_j = select_v(lift, contact, p_j)
+            s_j = ti.select(lift, sf, s_j)
+            n_j = select_v(lift, normalized(vec3(cx, cy, z_need) - contact, 1e-12), n_j)
+        counts = section & (h_j != 0)
+        first = counts & ((hit == 0) | (l_j < best - LIFT_TOLERANCE))
+        tie = counts & (first == 0) & (l_j <= best + LIFT_TOLERANCE)
+        hit = ti.select(first, 1, hit)
+        best = ti.select(first, l_j, ti.select(tie, ti.min(best, l_j), best))
+        point = select_v(first, p_j, point)
+        normal = select_v(first, n_j, normal)
+        surface = ti.select(first, s_j, surface)
+        tied = ti.select(first, 1, ti.select(tie, tied + 1, tied))
+        point_sum = select_v(first, p_j, select_v(tie, point_sum + p_j, point_sum))
+        normal_sum = select_v(first, n_j, select_v(tie, normal_sum + n_j, normal_sum))
+    several = tied > 1
+    point = select_v(several, div3(point_sum, ti.cast(ti.max(tied, 1), ti.f32)), point)
+    normal = select_v(several, normalized(normal_sum, 1e-12), normal)
     return hit, best, point, normal, surface

@@ -11,10 +11,11 @@ cars never touch each other's data (no atomics), so results do not depend on the
 
 The kernel steps lane groups of ``lanes`` cars per loop iteration (:mod:`bitshox_ti.lanes`;
 ``step_kernel(lanes)``, 8 by default), so LLVM vectorises the arithmetic across cars; ``lanes=1``
-is the scalar path. It is compiled with CLASSIC_COMPILE (fast math off), so every lane width gives
-the same bits. The stage functions take one car (``c`` an int, the sim kernel's use) or a lane
-group (``c`` the lanes' car ids, ``live`` their mask: only live lanes store anything); a lane group
-keeps its wheels' state and outputs in local arrays for the launch (``lanes.is_local``).
+is the scalar path. It is compiled with LANE_COMPILE (fast math off), so every lane width gives
+the same bits. The stage functions take one car (``c`` an int) or a lane group (``c`` the lanes'
+car ids, ``live`` their mask: only live lanes store anything), and the sim kernel (step_sim.py)
+shares them; a lane group keeps its wheels' state and outputs in local arrays for the launch
+(``lanes.is_local``).
 """
 
 import contextlib
@@ -76,11 +77,6 @@ def vec3_of(a: ti.template(), c, col):
 @ti.func
 def wvec3(a: ti.template(), c, w, col):
     return load3_w(a, c, w, col)
-
-
-@ti.func
-def set_wvec3(a: ti.template(), c, w, col, v):
-    store3_w(a, c, True, w, col, v)
 
 
 @ti.func
@@ -355,12 +351,12 @@ def _step_kernel(lanes: int, serial: bool):
     return step_kernel
 
 
-# Taichi compile options of the classic kernel (docs/benchmarks.md, "Lane groups"). Without
+# Taichi compile options of both step kernels (docs/benchmarks.md, "Lane groups"). Without
 # Taichi's advanced IR passes, whose cost grows faster than the kernel's size, the lane kernel
 # compiles in seconds instead of minutes and runs as fast (LLVM still optimises it fully); without
 # fast math LLVM may not reorder the floating-point arithmetic, so every lane computes exactly what
 # the scalar path (lanes = 1) computes.
-CLASSIC_COMPILE = {"advanced_optimization": False, "fast_math": False}
+LANE_COMPILE = {"advanced_optimization": False, "fast_math": False}
 _kernels: dict = {}  # (lanes, serial) → the classic kernel over lane groups of that many cars
 _compile_options: dict = {}  # kernel → the Taichi config it is compiled with (launch)
 
@@ -370,13 +366,13 @@ def step_kernel(lanes: int = 8, serial: bool = False):
     scalar path, one car per loop iteration), on all threads or, ``serial``, on the calling one
     (for small fleets: Fleet.step, fleet.CLASSIC_SERIAL_BELOW). Arguments: the fleet's packed
     buffers, the terrain and (cell, ox, oy, dt, n_steps); launch it with :func:`launch`, which
-    compiles it with CLASSIC_COMPILE. Every variant gives the same bits."""
+    compiles it with LANE_COMPILE. Every variant gives the same bits."""
     if lanes not in LANE_CHOICES:
         raise ValueError(f"lanes={lanes!r}: must be one of {', '.join(map(str, LANE_CHOICES))}")
     key = (lanes, bool(serial))
     if key not in _kernels:
         _kernels[key] = kernel = _step_kernel(*key)
-        _compile_options[kernel] = CLASSIC_COMPILE
+        _compile_options[kernel] = LANE_COMPILE
     return _kernels[key]
 
 

@@ -83,7 +83,7 @@ def _plain_step(fleet, n):
     from bitshox_ti import step
 
     t = fleet.terrain
-    with step._compile_config(step.CLASSIC_COMPILE):
+    with step._compile_config(step.LANE_COMPILE):
         fleet._classic_kernel()(fleet.car_p, fleet.wheel_p, fleet.body, fleet.wheel_s, fleet.ctrl, fleet.flags,
                                       fleet.wheel_o, fleet._heights, fleet._surfaces, fleet._surf_mu, float(t.cell),
                                       float(t.origin[0]), float(t.origin[1]), fleet.dt, n)
@@ -135,7 +135,7 @@ def test_kept_launch_context_follows_the_buffers():
 
 
 def test_lane_groups_compute_exactly_what_the_scalar_path_computes(monkeypatch):
-    # The classic kernel steps lane groups of W cars (bitshox_ti.lanes); W = 1 is one car per loop
+    # Both kernels step lane groups of W cars (bitshox_ti.lanes); W = 1 is one car per loop
     # iteration. Every W gives the same bits, and the serial loops small fleets use (both kernels;
     # the last run makes both parallel) the parallel ones': a fleet that is no multiple of W (a last,
     # partial group), sim cars interleaved (skipped lanes), parked cars, cars placed on their roof
@@ -165,7 +165,8 @@ def test_lane_groups_compute_exactly_what_the_scalar_path_computes(monkeypatch):
                                brake=controls.uniform(0, 1, n) * (controls.random(n) < 0.3),
                                steer=controls.uniform(-1, 1, n))
             fleet.step(13)
-        results.append({k: getattr(fleet, k).copy() for k in ("body", "wheel_s", "wheel_o", "flags")})
+        results.append({k: getattr(fleet, k).copy() for k in ("body", "wheel_s", "wheel_o", "flags", "sim_s",
+                                                               "sim_o", "simw_o")})
     flags = results[0]["flags"]
     assert (flags & L.OFF_TERRAIN).any() and (flags & L.PARKED).any()
     for other in results[1:]:
