@@ -22,14 +22,15 @@ from .surfaces import FRICTION, tire_table
 from .terrain import Terrain
 
 DEFAULT_DT = 1.0 / 200.0  # [s] physics step: 5 ms, stable for every preset (README, "Physics step")
-DEFAULT_LANES = 8  # classic kernel lane group (bitshox_ti.lanes; the fastest here, docs/benchmarks.md)
+DEFAULT_LANES = 8  # the kernels' lane group (bitshox_ti.lanes; the fastest here, docs/benchmarks.md)
 # Below these many cars a kernel runs its loop on the calling thread: Taichi's parallel loop gains
 # nothing there, and dispatching it costs (measured here, 2 threads: classic 100 cars 260 -> 220 µs
-# a launch, 500 cars even, and the README's 200-car run 22.3-23.2 s -> 19.0 s; sim 10 cars 145 ->
-# 109 µs, 400 cars 4.0 -> 3.9 ms; docs/benchmarks.md). The classic kernel's loop has one iteration
-# per car, the sim kernel's one per sim car.
+# a launch, 500 cars even, and the README's 200-car run 22.3-23.2 s -> 19.0 s; sim lane groups 200
+# cars 947 -> 845 µs, 500 cars 2.39 -> 2.25 ms, 600 cars 2.47 parallel against 2.65 ms, 1,000 cars
+# 2.4 against 4.5 ms; docs/benchmarks.md). The classic kernel's loop has one iteration per car, the
+# sim kernel's one per sim car.
 CLASSIC_SERIAL_BELOW = 500
-SIM_SERIAL_BELOW = 1000
+SIM_SERIAL_BELOW = 600
 BUMP_OMEGA = 40.0  # [rad/s] bump-stop rate: k_bump = (mass/4)·BUMP_OMEGA²
 _WHEEL_X = (1.0, 1.0, -1.0, -1.0)  # front/rear sign of each wheel, order FL, FR, RL, RR
 _WHEEL_Y = (1.0, -1.0, 1.0, -1.0)  # left/right sign
