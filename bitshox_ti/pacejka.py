@@ -33,6 +33,8 @@ body's share of the car (the tire's slip stiffness makes them stiff at low speed
 
 import taichi as ti
 
+from . import approx
+
 V_LOW = 0.03  # [m/s] slip denominator floor (module docstring)
 V_STICK = 0.1  # [m/s] below this ground speed a tire that can hold without sliding sticks (wheel_step)
 K_STICK = 1e9  # [N·s/m] the stuck tire's secant: wheel_step's limit of an infinitely stiff tire
@@ -42,9 +44,10 @@ FULL_SLIP = 1.0  # combined slip at which a tire fully slides (sliding_curve)
 
 @ti.func
 def magic_formula(x, b, c, d, e):
-    """y = D·sin(C·atan(B·x − E·(B·x − atan(B·x)))), Pacejka 2012 eq. 4.49."""
+    """y = D·sin(C·atan(B·x − E·(B·x − atan(B·x)))), Pacejka 2012 eq. 4.49 (bitshox_ti.approx's
+    inline arctangent and sine)."""
     bx = b * x
-    return d * ti.sin(c * ti.atan2(bx - e * (bx - ti.atan2(bx, 1.0)), 1.0))
+    return d * approx.sin(c * approx.atan(bx - e * (bx - approx.atan(bx))))
 
 
 @ti.func

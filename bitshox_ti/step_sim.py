@@ -19,6 +19,7 @@ lane width gives the same bits.
 
 import taichi as ti
 
+from . import approx
 from . import layout as L
 from .aero import downforce, drag_force, rolling_torque
 from .body import GRAVITY, quat_to_matrix
@@ -376,7 +377,7 @@ def tire_stage(c, k, live, car_p: ti.template(), wheel_p: ti.template(), wheel_s
         store_w(wheel_s, c, live, w, L.SPIN_RATE, omega_new)
         store_w(wheel_s, c, live, w, L.SPIN, ti.math.mod(load_w(wheel_s, c, w, L.SPIN) + omega_new * dt, TWO_PI))
         store_w(simw_o, k, live, w, L.SLIP_RATIO, kappa)
-        store_w(simw_o, k, live, w, L.SLIP_ANGLE, ti.atan2(tan_a, 1.0))
+        store_w(simw_o, k, live, w, L.SLIP_ANGLE, approx.atan(tan_a))
         store_w(simw_o, k, live, w, L.F_LONG, f_x)
         store_w(simw_o, k, live, w, L.F_LAT, f_y)
         store_w(simw_o, k, live, w, L.RESIST_TORQUE, applied)
