@@ -58,6 +58,45 @@ def _memoise_source_positions() -> None:
 _memoise_source_positions()
 
 
+def _memoise_function_sources() -> None:
+    """Taichi reads a ti.func's source back from its file (inspect's getsourcefile and
+    getsourcelines) every time the function is inlined: ~1,800 times for the sim lane kernel, ~1 s
+    of every process start even when the offline cache holds the compiled kernel. A function's
+    source does not change within a process, so both are memoised per function object (the lines
+    as a fresh list each time, as inspect returns them). Taichi 1.7's kernel_impl module (the
+    version is pinned); left alone if its names are not there."""
+    try:
+        from taichi.lang import kernel_impl
+    except ImportError:
+        return
+    for name in ("getsourcefile", "getsourcelines"):
+        original = getattr(kernel_impl, name, None)
+        if original is None or getattr(original, "_bitshox_memoised", False):
+            continue
+        setattr(kernel_impl, name, _memoised_per_function(original))
+
+
+def _memoised_per_function(original):
+    cache: dict = {}
+
+    def memoised(func):
+        try:
+            hit = cache.get(func)
+        except TypeError:  # not hashable: as Taichi would
+            return original(func)
+        if hit is None:
+            hit = cache[func] = original(func)
+        if isinstance(hit, tuple):  # getsourcelines: (lines, first line number)
+            return list(hit[0]), hit[1]
+        return hit
+
+    memoised._bitshox_memoised = True
+    return memoised
+
+
+_memoise_function_sources()
+
+
 def init(threads: int | None = None) -> None:
     """Initialise Taichi on the CPU (idempotent; called implicitly on first use).
 
