@@ -238,6 +238,16 @@ def chassis_contact(c, car_p: ti.template(), heights: ti.template(), surfaces: t
 
 
 @ti.func
+def leave_terrain(live, fl, pos, ox, oy, x_max, y_max):
+    """The live lanes whose centre of mass has left the grid [ox, x_max] × [oy, y_max]: flagged
+    OFF_TERRAIN, and frozen from here on. Returns (live, flags)."""
+    x = row(pos, 0)
+    y = row(pos, 1)
+    off = live & ((x < ox) | (x > x_max) | (y < oy) | (y > y_max))
+    return live & (off == 0), ti.select(off, fl | L.OFF_TERRAIN, fl)
+
+
+@ti.func
 def body_step(c, live, car_p: ti.template(), fl, wheel_o: ti.template(), pos, q, r, vel, omega, force, torque, dt):
     """The rigid-body step under the step's forces, and the car's flags ``fl`` after it: a state
     that diverged is not taken (the car is frozen at its last good state, its non-finite outputs
@@ -286,11 +296,7 @@ def step_group(c, valid, live, fl, car_p: ti.template(), wheel_p: ti.template(),
     heading_x = ti.cos(steer)
     heading_y = ti.sin(steer)
     for _ in range(n_steps):
-        x = row(pos, 0)
-        y = row(pos, 1)
-        off = live & ((x < ox) | (x > x_max) | (y < oy) | (y > y_max))
-        fl = ti.select(off, fl | L.OFF_TERRAIN, fl)  # frozen from here on
-        live &= off == 0
+        live, fl = leave_terrain(live, fl, pos, ox, oy, x_max, y_max)
         if not any_lane(live):
             break
         r = quat_to_matrix(q)

@@ -79,6 +79,7 @@ from .step import (
     copy_car,
     copy_wheels,
     finite,
+    leave_terrain,
     load_body,
     store_body,
     strut,
@@ -452,11 +453,7 @@ def _sim_step_kernel(lanes: int, serial: bool):
                     steer = load(ctrl, c, L.STEER) * load(car_p, c, L.MAX_STEER)
                     heading = vec3(ti.cos(steer), ti.sin(steer), zeros(steer))
                     for _ in range(n_steps):
-                        x = row(pos, 0)
-                        y = row(pos, 1)
-                        off = live & ((x < ox) | (x > x_max) | (y < oy) | (y > y_max))
-                        fl = ti.select(off, fl | L.OFF_TERRAIN, fl)  # frozen from here on
-                        live &= off == 0
+                        live, fl = leave_terrain(live, fl, pos, ox, oy, x_max, y_max)
                         if not any_lane(live):
                             break
                         r = quat_to_matrix(q)
