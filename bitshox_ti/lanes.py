@@ -31,7 +31,7 @@ import taichi as ti
 from taichi.lang.any_array import AnyArray
 from taichi.lang.expr import Expr
 
-LANE_CHOICES = (1, 4, 8)  # cars per lane group the classic kernel is built for (1: the scalar path)
+LANE_CHOICES = (1, 4, 8)  # cars per lane group the step kernels are built for (1: the scalar path)
 
 
 def _shape(x) -> tuple:
