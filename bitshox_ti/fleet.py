@@ -404,9 +404,10 @@ class Fleet:
         if len(self.sim_idx):
             from .step_sim import sim_step_kernel  # compiled only for fleets with sim cars
 
-            launch(sim_step_kernel(self._lanes, serial=len(self.sim_idx) < SIM_SERIAL_BELOW), self.car_p, self.wheel_p, self.body,
-                   self.wheel_s, self.ctrl, self.flags, self.wheel_o, self.sim_idx, self.sim_p, self.simw_p, self.sim_s,
-                   self.sim_o, self.simw_o, self._heights, self._surfaces, self._surf_mu, self._tire_tab, *grid)
+            kernel = sim_step_kernel(self._lanes, serial=len(self.sim_idx) < SIM_SERIAL_BELOW)
+            launch(kernel, self.car_p, self.wheel_p, self.body, self.wheel_s, self.ctrl, self.flags, self.wheel_o,
+                   self.sim_idx, self.sim_p, self.simw_p, self.sim_s, self.sim_o, self.simw_o, self._heights,
+                   self._surfaces, self._surf_mu, self._tire_tab, *grid)
         self.steps += int(n)
 
     # -- checkpoints --------------------------------------------------------------------------
