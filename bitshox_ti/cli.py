@@ -344,22 +344,29 @@ def cmd_run(args) -> int:
 class _ProgressBar:
     """A rich progress bar over simulated time: wall time, real-time factor, finished, rolled."""
 
+    COMPILING = "compiling kernels…"  # the first step, once per machine: seconds to a minute
+
     def __init__(self, seconds: float):
         from rich.console import Console
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
         self.progress = Progress(
-            TextColumn("[bold]sim {task.fields[sim]:>7.1f} / {task.total:g} s"), BarColumn(),
+            TextColumn("{task.fields[status]}"), TextColumn("[bold]sim {task.fields[sim]:>7.1f} / {task.total:g} s"),
+            BarColumn(),
             TimeElapsedColumn(), TextColumn("×{task.fields[rtf]:.1f} real time"),
             TextColumn("finished {task.fields[finished]}/{task.fields[cars]}  rolled {task.fields[rolled]}"),
             console=Console(stderr=True), transient=False,
         )
-        self.task = self.progress.add_task("run", total=seconds, sim=0.0, rtf=0.0, finished=0, rolled=0, cars=0)
+        self.task = self.progress.add_task("run", total=seconds, sim=0.0, rtf=0.0, finished=0, rolled=0, cars=0,
+                                           status="")
         self.progress.start()
 
     def __call__(self, p: dict) -> None:
+        # The first step compiles the kernels: say so, or the bar would sit at 0 s for up to a minute.
+        status = self.COMPILING if p.get("compiling") else ""
         self.progress.update(self.task, completed=p["sim_time"], sim=p["sim_time"], rtf=p["real_time_factor"],
-                             finished=p["finished"], rolled=p["rolled"], cars=p["cars"])
+                             finished=p["finished"], rolled=p["rolled"], cars=p["cars"], status=status,
+                             refresh=bool(status))  # shown now: the compile may hold the refresh thread off
 
     def close(self) -> None:
         self.progress.stop()

@@ -384,6 +384,24 @@ class Fleet:
 
         return step_kernel(self._lanes, serial=self.n_cars < CLASSIC_SERIAL_BELOW)
 
+    def _sim_kernel(self):
+        """The sim kernel this fleet's step launches (fleets with sim cars): serial below
+        SIM_SERIAL_BELOW sim cars."""
+        from .step_sim import sim_step_kernel  # compiled only for fleets with sim cars
+
+        return sim_step_kernel(self._lanes, serial=len(self.sim_idx) < SIM_SERIAL_BELOW)
+
+    @property
+    def kernels_compiled(self) -> bool:
+        """Whether every kernel this fleet's step launches is compiled in this process already; if
+        not, the next step compiles them (seconds with Taichi's offline cache warm, up to a
+        minute with it empty: once per machine and version)."""
+        from .step import is_compiled
+
+        kernels = ([self._classic_kernel()] if len(self.sim_idx) < self.n_cars else []) + (
+            [self._sim_kernel()] if len(self.sim_idx) else [])
+        return all(is_compiled(k) for k in kernels)
+
     def step(self, n: int = 1) -> None:
         """Advance the fleet by n physics steps of ``dt``: one kernel launch per car model present
         (the classic kernel, the sim kernel), each car's state in registers meanwhile."""
@@ -402,12 +420,9 @@ class Fleet:
             launch(self._classic_kernel(), self.car_p, self.wheel_p, self.body, self.wheel_s, self.ctrl, self.flags,
                    self.wheel_o, self._heights, self._surfaces, self._surf_mu, *grid)
         if len(self.sim_idx):
-            from .step_sim import sim_step_kernel  # compiled only for fleets with sim cars
-
-            kernel = sim_step_kernel(self._lanes, serial=len(self.sim_idx) < SIM_SERIAL_BELOW)
-            launch(kernel, self.car_p, self.wheel_p, self.body, self.wheel_s, self.ctrl, self.flags, self.wheel_o,
-                   self.sim_idx, self.sim_p, self.simw_p, self.sim_s, self.sim_o, self.simw_o, self._heights,
-                   self._surfaces, self._surf_mu, self._tire_tab, *grid)
+            launch(self._sim_kernel(), self.car_p, self.wheel_p, self.body, self.wheel_s, self.ctrl, self.flags,
+                   self.wheel_o, self.sim_idx, self.sim_p, self.simw_p, self.sim_s, self.sim_o, self.simw_o,
+                   self._heights, self._surfaces, self._surf_mu, self._tire_tab, *grid)
         self.steps += int(n)
 
     # -- checkpoints --------------------------------------------------------------------------

@@ -49,7 +49,9 @@ def run(stage, specs: Sequence[CarSpec] | None, *, seconds: float, driver: Drive
         recording_id: str | None = None) -> dict:
     """Run ``specs`` (one per car) on ``stage`` for ``seconds`` of simulated time; returns the
     summary dict (also written to ``summary`` if given). ``progress`` is called about every
-    0.1 s of wall time with a dict of sim_time, wall_time, real_time_factor, finished, rolled.
+    0.1 s of wall time with a dict of sim_time, wall_time, real_time_factor, finished, rolled,
+    cars and compiling (True in a call made just before the first step compiles the kernels: the
+    wait that follows is the compile, seconds to a minute, once per machine).
 
     ``checkpoint``/``checkpoint_every``: save the whole run (fleet, driver, outcomes, start queue)
     to that .npz every so many simulated seconds (at a control step, where everything is consistent). ``resume``: continue such a
@@ -176,6 +178,8 @@ def run(stage, specs: Sequence[CarSpec] | None, *, seconds: float, driver: Drive
         state = fleet.state()
         if saved is None:
             outcomes.update(fleet.time, state)
+        if progress is not None and not fleet.kernels_compiled:
+            progress(_progress(fleet, outcomes, time.perf_counter() - wall0, seconds, compiling=True))
         while fleet.steps < total:
             if fleet.steps % per_control == 0 and fleet.time >= next_checkpoint - 1e-9:
                 save_checkpoint()
@@ -373,10 +377,11 @@ def _series(state, outcomes: Outcomes) -> dict[str, float]:
     }
 
 
-def _progress(fleet: Fleet, outcomes: Outcomes, wall: float, seconds: float) -> dict:
+def _progress(fleet: Fleet, outcomes: Outcomes, wall: float, seconds: float, compiling: bool = False) -> dict:
     return {"sim_time": fleet.time, "seconds": seconds, "wall_time": wall,
             "real_time_factor": fleet.time / wall if wall > 0 else 0.0,
-            "finished": int(outcomes.finished.sum()), "rolled": int(outcomes.rolled.sum()), "cars": fleet.n_cars}
+            "finished": int(outcomes.finished.sum()), "rolled": int(outcomes.rolled.sum()), "cars": fleet.n_cars,
+            "compiling": compiling}
 
 
 def _run_facts(stage, specs, names, seed, seconds, dt, laps, driver, record_hz, track, shards) -> dict:

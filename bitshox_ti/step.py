@@ -452,6 +452,12 @@ class _Prepared:
         self.prog.launch_kernel(self.compiled, self.ctx)
 
 
+def is_compiled(kernel) -> bool:
+    """Whether ``kernel`` has been compiled in this process (by a :func:`launch`): its first launch
+    otherwise compiles it, seconds with Taichi's offline cache warm and up to a minute with it empty."""
+    return kernel in _compiled
+
+
 def launch(kernel, *args) -> None:
     """``kernel(*args)``, minus Taichi's per-call work to find the compiled kernel and set up its
     arguments.

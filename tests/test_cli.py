@@ -238,6 +238,36 @@ def test_a_field_larger_than_the_start_starts_in_waves():
             assert c["stage_time_s"] == pytest.approx(c["finish_time_s"] - c["start_time_s"], abs=1e-3)
 
 
+def test_progress_says_when_the_first_step_compiles_the_kernels(monkeypatch):
+    """In a fresh process the first step compiles the kernels (seconds with Taichi's cache warm, up
+    to a minute with it empty): the progress callback is told just before it, the bar shows why it
+    waits, and the status clears once the cars move. With the kernels compiled, nothing is said."""
+    import bitshox_ti as bs
+    from bitshox_ti import step
+    from bitshox_ti.run import run
+
+    stage = bs.Stage.load("proving_ground")
+    specs = [bs.CarSpec.preset("rally"), bs.CarSpec.preset("rally_sim")]  # both kernels
+    monkeypatch.setattr(step, "_compiled", {})  # as in a fresh process: nothing compiled yet
+    calls = []
+    run(stage, specs, seconds=0.5, driver=bs.AutopilotDriver(), progress=calls.append)
+    assert calls[0]["compiling"] is True and calls[0]["sim_time"] == 0.0
+    assert len(calls) >= 2 and not any(c["compiling"] for c in calls[1:])
+    assert calls[-1]["sim_time"] == pytest.approx(0.5)
+    calls.clear()
+    run(stage, specs, seconds=0.5, driver=bs.AutopilotDriver(), progress=calls.append)
+    assert calls and not any(c["compiling"] for c in calls)
+
+    bar = cli._ProgressBar(0.5)
+    try:
+        bar({**calls[0], "compiling": True})
+        assert bar.progress.tasks[0].fields["status"] == bar.COMPILING
+        bar(calls[-1])
+        assert bar.progress.tasks[0].fields["status"] == ""
+    finally:
+        bar.close()
+
+
 def test_laps_on_the_closed_circuit():
     """Two laps of tarmac_circuit: each car records two lap times (line to line), finishes when
     the second ends, and its stage time is the run-up from the grid plus both laps."""
