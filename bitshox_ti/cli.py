@@ -344,7 +344,6 @@ def cmd_run(args) -> int:
 class _ProgressBar:
     """A rich progress bar over simulated time: wall time, real-time factor, finished, rolled."""
 
-    COMPILING = "compiling kernels…"  # the first step, once per machine: seconds to a minute
 
     def __init__(self, seconds: float):
         from rich.console import Console
@@ -363,7 +362,9 @@ class _ProgressBar:
 
     def __call__(self, p: dict) -> None:
         # The first step compiles the kernels: say so, or the bar would sit at 0 s for up to a minute.
-        status = self.COMPILING if p.get("compiling") else ""
+        from .run import COMPILING
+
+        status = COMPILING if p.get("compiling") else ""
         self.progress.update(self.task, completed=p["sim_time"], sim=p["sim_time"], rtf=p["real_time_factor"],
                              finished=p["finished"], rolled=p["rolled"], cars=p["cars"], status=status,
                              refresh=bool(status))  # shown now: the compile may hold the refresh thread off

@@ -377,6 +377,11 @@ def _series(state, outcomes: Outcomes) -> dict[str, float]:
     }
 
 
+# What a progress bar shows while run's first step compiles the kernels (its progress dict's
+# ``compiling``): seconds with Taichi's offline cache warm, up to a minute with it empty.
+COMPILING = "compiling kernels…"
+
+
 def _progress(fleet: Fleet, outcomes: Outcomes, wall: float, seconds: float, compiling: bool = False) -> dict:
     return {"sim_time": fleet.time, "seconds": seconds, "wall_time": wall,
             "real_time_factor": fleet.time / wall if wall > 0 else 0.0,

@@ -1208,18 +1208,24 @@ class _Bar:
             from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
             self.progress = Progress(
-                TextColumn("[bold]variants {task.fields[count]}/{task.total:g}"), BarColumn(),
-                TextColumn("best {task.fields[best]}"), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
-                console=Console(stderr=True), transient=False)
-            self.task = self.progress.add_task("sweep", total=total, completed=already, count=already, best="-")
+                TextColumn("{task.fields[status]}"), TextColumn("[bold]variants {task.fields[count]}/{task.total:g}"),
+                BarColumn(), TextColumn("best {task.fields[best]}"), TimeElapsedColumn(), TextColumn("ETA"),
+                TimeRemainingColumn(), console=Console(stderr=True), transient=False)
+            self.task = self.progress.add_task("sweep", total=total, completed=already, count=already, best="-",
+                                               status="")
             self.progress.start()
         self.done(0, rows)
 
     def partial(self, job: dict, p: dict) -> None:
-        """In-process: a batch's run is under way (fraction of its simulated time)."""
+        """In-process: a batch's run is under way (fraction of its simulated time), or its first
+        step is about to compile the kernels (run's ``compiling``: said, as `bitshox run` does)."""
         if self.progress is not None:
             frac = min(p["sim_time"] / p["seconds"], 1.0) if p["seconds"] else 0.0
-            self.progress.update(self.task, completed=self.count + frac * len(job["variants"]))
+            from .run import COMPILING
+
+            status = COMPILING if p.get("compiling") else ""
+            self.progress.update(self.task, completed=self.count + frac * len(job["variants"]), status=status,
+                                 refresh=bool(status))
 
     def done(self, n: int, rows: dict) -> None:
         self.count += n

@@ -244,7 +244,7 @@ def test_progress_says_when_the_first_step_compiles_the_kernels(monkeypatch):
     waits, and the status clears once the cars move. With the kernels compiled, nothing is said."""
     import bitshox_ti as bs
     from bitshox_ti import step
-    from bitshox_ti.run import run
+    from bitshox_ti.run import COMPILING, run
 
     stage = bs.Stage.load("proving_ground")
     specs = [bs.CarSpec.preset("rally"), bs.CarSpec.preset("rally_sim")]  # both kernels
@@ -261,7 +261,7 @@ def test_progress_says_when_the_first_step_compiles_the_kernels(monkeypatch):
     bar = cli._ProgressBar(0.5)
     try:
         bar({**calls[0], "compiling": True})
-        assert bar.progress.tasks[0].fields["status"] == bar.COMPILING
+        assert bar.progress.tasks[0].fields["status"] == COMPILING
         bar(calls[-1])
         assert bar.progress.tasks[0].fields["status"] == ""
     finally:

@@ -328,3 +328,22 @@ def test_vary_parsing_and_shorthands():
     make_params(RALLY, {"rest_length_front": (0.1, 0.4), "travel_front": (0.05, 0.2)})
     with pytest.raises(ValueError, match=r"refuses rest_length_front=0.1: travel_front=0.22"):
         make_params(RALLY, {"rest_length_front": (0.1, 0.4)})
+
+
+def test_the_sweep_bar_says_when_a_batch_compiles_the_kernels():
+    """A sweep's first batch compiles the kernels (run's progress dict's ``compiling``): the bar
+    says so instead of sitting at 0 variants, and the status clears once the batch steps."""
+    from bitshox_ti.run import COMPILING
+    from bitshox_ti.sweep import _Bar
+
+    bar = _Bar(True, "stage_time", "min")
+    bar.start(4, 0, {})
+    job = {"variants": [{}, {}]}
+    try:
+        bar.partial(job, {"sim_time": 0.0, "seconds": 10.0, "compiling": True})
+        assert bar.progress.tasks[0].fields["status"] == COMPILING
+        bar.partial(job, {"sim_time": 5.0, "seconds": 10.0, "compiling": False})
+        assert bar.progress.tasks[0].fields["status"] == ""
+        assert bar.progress.tasks[0].completed == pytest.approx(1.0)  # half of a 2-variant batch
+    finally:
+        bar.close()
