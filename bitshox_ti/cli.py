@@ -344,7 +344,6 @@ def cmd_run(args) -> int:
 class _ProgressBar:
     """A rich progress bar over simulated time: wall time, real-time factor, finished, rolled."""
 
-
     def __init__(self, seconds: float):
         from rich.console import Console
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
