@@ -36,7 +36,7 @@ from .lanes import (
     vec3,
     zero3,
 )
-from .raycast import _cell_index, terrain_height
+from .raycast import _cell_index, _normal, terrain_plane
 from .tires import stop_limit
 
 CONTACT_OMEGA = 60.0  # [rad/s] body-box contact natural frequency on 4 corners
@@ -137,26 +137,26 @@ def box_contact(heights: ti.template(), surfaces: ti.template(), surf_mu: ti.tem
     # Corners below the ground share the friction cap: each may stop 1/n of its point's motion.
     n_in = ti.cast(row(pos, 0) * 0.0, ti.i32)
     every = n_in == 0  # every lane
-    # Each corner's ground (touching, height, normal), kept for the force pass: rows 5·corner + k.
-    ground = local_rows(pos, 40)
+    # Each corner's ground (touching, height, the plane's slopes), kept for the force pass: rows
+    # 4·corner + k. The normal waits for the force pass: most corners never touch.
+    ground = local_rows(pos, 32)
     for corner in range(8):
         p = pos + rotate(r, corner_offset(box_center, box_half, corner))
-        inside, h, n = terrain_height(heights, cell, ox, oy, row(p, 0), row(p, 1))
+        inside, h, a, b = terrain_plane(heights, cell, ox, oy, row(p, 0), row(p, 1))
         touch = (inside != 0) & (row(p, 2) < h)
         n_in += ti.select(touch, 1, 0)
-        store(ground, n_in, every, 5 * corner, ti.cast(touch, ti.f32))
-        store(ground, n_in, every, 5 * corner + 1, h)
-        for i in ti.static(range(3)):
-            store(ground, n_in, every, 5 * corner + 2 + i, row(n, i))
+        store(ground, n_in, every, 4 * corner, ti.cast(touch, ti.f32))
+        store(ground, n_in, every, 4 * corner + 1, h)
+        store(ground, n_in, every, 4 * corner + 2, a)
+        store(ground, n_in, every, 4 * corner + 3, b)
     if any_lane(n_in > 0):
         for corner in range(8):
-            touch = load(ground, n_in, 5 * corner) != 0.0
+            touch = load(ground, n_in, 4 * corner) != 0.0
             if any_lane(touch):  # the force pass only for corners some lane has below the ground
                 arm = rotate(r, corner_offset(box_center, box_half, corner))
                 p = pos + arm
-                h = load(ground, n_in, 5 * corner + 1)
-                n = vec3(load(ground, n_in, 5 * corner + 2), load(ground, n_in, 5 * corner + 3),
-                         load(ground, n_in, 5 * corner + 4))
+                h = load(ground, n_in, 4 * corner + 1)
+                n = _normal(load(ground, n_in, 4 * corner + 2), load(ground, n_in, 4 * corner + 3), cell)
                 depth = (h - row(p, 2)) * row(n, 2)
                 v = vel + cross(omega, arm)
                 vn = dot(v, n)

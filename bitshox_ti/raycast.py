@@ -49,10 +49,11 @@ def _normal(a, b, cell):
 
 
 @ti.func
-def terrain_height(heights: ti.template(), cell, ox, oy, x, y):
-    """Height at (x, y) [m] on the triangulated grid.
+def terrain_plane(heights: ti.template(), cell, ox, oy, x, y):
+    """Height at (x, y) [m] on the triangulated grid and its triangle's slopes.
 
-    Returns (inside: i32, h: f32 [m], n: vec3 upward unit normal); h = 0 and n = 0 outside.
+    Returns (inside: i32, h: f32 [m], a, b [m per cell]: the plane h00 + a·u + b·v of
+    ``_plane``, whose normal is ``_normal(a, b, cell)``); h = 0 outside.
     """
     nx = heights.shape[0]
     ny = heights.shape[1]
@@ -67,7 +68,16 @@ def terrain_height(heights: ti.template(), cell, ox, oy, x, y):
     u = gx - i
     v = gy - j
     h00, a, b = _plane(heights, i, j, u >= v)
-    h = ti.select(inside, h00 + a * u + b * v, 0.0)
+    return inside, ti.select(inside, h00 + a * u + b * v, 0.0), a, b
+
+
+@ti.func
+def terrain_height(heights: ti.template(), cell, ox, oy, x, y):
+    """Height at (x, y) [m] on the triangulated grid.
+
+    Returns (inside: i32, h: f32 [m], n: vec3 upward unit normal); h = 0 and n = 0 outside.
+    """
+    inside, h, a, b = terrain_plane(heights, cell, ox, oy, x, y)
     n = _normal(a, b, cell)
     f = ti.cast(inside, ti.f32)
     return inside, h, vec3(row(n, 0) * f, row(n, 1) * f, row(n, 2) * f)
