@@ -769,16 +769,22 @@ def script_csv(draw) -> bytes:
     return data
 
 
-@fast(150)
-@given(data=script_csv())
-def test_script_csv_loads_or_names_the_file(data, tmp_path):
-    path = tmp_path / "script.csv"
+def _write_and_load(load, path: Path, data: bytes):
+    """load(path) after writing data there; None if it refused, with an error that names the file."""
     path.write_bytes(data)
     try:
-        driver = ScriptDriver.load(path)
+        return load(path)
     except ValueError as e:
         event("refused")
         assert str(path) in message(e)
+        return None
+
+
+@fast(150)
+@given(data=script_csv())
+def test_script_csv_loads_or_names_the_file(data, tmp_path):
+    driver = _write_and_load(ScriptDriver.load, tmp_path / "script.csv", data)
+    if driver is None:
         return
     keys = driver.keys
     assert keys.shape[0] == 4 and keys.shape[1] >= 1 and np.isfinite(keys).all() and (np.diff(keys[0]) > 0).all()
@@ -832,13 +838,8 @@ def control_log(draw) -> bytes:
 @fast(150)
 @given(data=control_log())
 def test_control_log_loads_or_names_the_file(data, tmp_path):
-    path = tmp_path / "controls.npz"
-    path.write_bytes(data)
-    try:
-        driver = ReplayDriver.load(path)
-    except ValueError as e:
-        event("refused")
-        assert str(path) in message(e)
+    driver = _write_and_load(ReplayDriver.load, tmp_path / "controls.npz", data)
+    if driver is None:
         return
     assert driver.log.ndim == 3 and driver.log.shape[2] == 3 and len(driver.t) == driver.log.shape[0] >= 1
     assert np.isfinite(driver.t).all() and np.isfinite(driver.log).all() and (np.diff(driver.t) > 0).all()

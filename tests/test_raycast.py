@@ -10,6 +10,7 @@ runtime.init()
 
 from bitshox_ti.raycast import raycast, terrain_height  # noqa: E402  (after Taichi is initialised)
 from bitshox_ti.terrain import Terrain  # noqa: E402
+from brute import first_hits, triangles  # noqa: E402
 
 F32_2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
 F32_1 = ti.types.ndarray(dtype=ti.f32, ndim=1)
@@ -79,44 +80,10 @@ def device_height(terrain, x, y):
 # --- float64 brute force ---
 
 
-def triangles(terrain):
-    """(T, 3, 3) float64 vertices of all triangles, (T, 2) their cells (i, j), (T, 3) upward normals."""
-    nx, ny = terrain.shape
-    ox, oy = terrain.origin
-    h = terrain.heights.astype(np.float64)
-    i, j = (a.ravel() for a in np.meshgrid(np.arange(nx - 1), np.arange(ny - 1), indexing="ij"))
-
-    def vertex(di, dj):
-        return np.stack([ox + (i + di) * terrain.cell, oy + (j + dj) * terrain.cell, h[i + di, j + dj]], axis=-1)
-
-    lower = np.stack([vertex(0, 0), vertex(1, 0), vertex(1, 1)], axis=1)
-    upper = np.stack([vertex(0, 0), vertex(1, 1), vertex(0, 1)], axis=1)
-    tris = np.concatenate([lower, upper])
-    cells = np.concatenate([np.stack([i, j], -1)] * 2)
-    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
-    return tris, cells, n / np.linalg.norm(n, axis=-1, keepdims=True)
-
-
 def brute_force_cast(terrain, origins, dirs, t_max):
-    """Möller–Trumbore against every triangle: (hit bool, t) of the first hit in [0, t_max]."""
-    tris, _, _ = triangles(terrain)
-    o = np.asarray(origins, np.float64)[:, None, :]
-    d = np.asarray(dirs, np.float64)[:, None, :]
-    v0, e1, e2 = tris[None, :, 0], tris[None, :, 1] - tris[None, :, 0], tris[None, :, 2] - tris[None, :, 0]
-    p = np.cross(d, e2)
-    det = np.sum(e1 * p, -1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / det
-        s = o - v0
-        bu = np.sum(s * p, -1) * inv
-        q = np.cross(s, e1)
-        bv = np.sum(d * q, -1) * inv
-        t = np.sum(e2 * q, -1) * inv
+    """Every triangle, no walk (brute.first_hits): (hit bool, t) of the first hit in [0, t_max]."""
     # Slightly enlarged triangles: rays exactly along the grid's outer edges (in f32) still count.
-    eps = 1e-6
-    ok = (np.abs(det) > 1e-12) & (bu >= -eps) & (bv >= -eps) & (bu + bv <= 1 + eps) & (t >= 0)
-    ok &= t <= np.broadcast_to(t_max, (len(o),))[:, None]
-    t = np.where(ok, t, np.inf).min(axis=1)
+    t = first_hits(triangles(terrain)[0], origins, dirs, t_max, eps=1e-6)
     return np.isfinite(t), t
 
 

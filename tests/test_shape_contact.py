@@ -10,6 +10,7 @@ import taichi as ti
 import bitshox_ti as bs
 from bitshox_ti import raycast as rc
 from bitshox_ti.suspension import spring_length
+from brute import first_hits, triangles
 
 F2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
 I2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
@@ -102,36 +103,6 @@ def brute_profile(terrain, cx, cy, dx, dy, radius, n=4001):
     return True, float(value[k]), float(x[on][k])
 
 
-def triangles(terrain):
-    """(T, 3, 3) float64 vertices of every triangle of the grid (the terrain module's split)."""
-    nx, ny = terrain.shape
-    ox, oy = terrain.origin
-    h = terrain.heights.astype(np.float64)
-    i, j = (a.ravel() for a in np.meshgrid(np.arange(nx - 1), np.arange(ny - 1), indexing="ij"))
-
-    def v(di, dj):
-        return np.stack([ox + (i + di) * terrain.cell, oy + (j + dj) * terrain.cell, h[i + di, j + dj]], -1)
-
-    return np.concatenate([np.stack([v(0, 0), v(1, 0), v(1, 1)], 1), np.stack([v(0, 0), v(1, 1), v(0, 1)], 1)])
-
-
-def first_hit(tris, o, d, t_max):
-    """Möller–Trumbore against every triangle: the first t in [0, t_max] (inf on a miss)."""
-    v0, e1, e2 = tris[:, 0], tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]
-    p = np.cross(d, e2)
-    det = np.sum(e1 * p, -1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / det
-        s = o - v0
-        bu = np.sum(s * p, -1) * inv
-        q = np.cross(s, e1)
-        bv = np.sum(d * q, -1) * inv
-        t = np.sum(e2 * q, -1) * inv
-    eps = 1e-7
-    ok = (np.abs(det) > 1e-12) & (bu >= -eps) & (bv >= -eps) & (bu + bv <= 1 + eps) & (t >= 0) & (t <= t_max)
-    return float(np.where(ok, t, np.inf).min())
-
-
 def brute_contact(terrain, row, tris):
     """tire_contact's docstring in float64: per section, the strut ray's L0 (brute-force ray) and,
     for a downward strut, the circle's L = (z* − z_o)/a_z where z* lifts the centre by more than
@@ -145,7 +116,7 @@ def brute_contact(terrain, row, tris):
     hit, best, margin = False, rest, np.inf
     for y in ys:
         o = m + y * s
-        t = first_hit(tris, o, a, rest + radius)
+        t = float(first_hits(tris, o[None], a[None], rest + radius, eps=1e-7)[0])
         base = t - radius if np.isfinite(t) else rest
         if np.isfinite(t):
             hit, best = True, min(best, base)
@@ -239,7 +210,7 @@ def test_tire_profile_matches_brute_force(seed):
 @pytest.mark.parametrize("seed", range(3))
 def test_tire_contact_matches_its_docstring_in_float64(seed):
     terrain = random_terrain(10 + seed)
-    tris = triangles(terrain)
+    tris = triangles(terrain)[0]
     inp = random_wheels(terrain, np.random.default_rng(300 + seed), 200)
     out = contact(terrain, inp)
     x = inp.astype(np.float64)
