@@ -11,18 +11,19 @@ from pathlib import Path
 
 import numpy as np
 
-from . import layout as L
-from . import quat, runtime
-from .aero import AIR_DENSITY
-from .body import CONTACT_OMEGA, CONTACT_ZETA, GRAVITY
-from .files import read_npz, write_atomic
-from .lanes import LANE_CHOICES
-from .spec import MAX_GEARS, CarModel, CarSpec, DiffType
-from .surfaces import FRICTION, tire_table
-from .terrain import Terrain
+from .base import quat
+from .base.files import read_npz, write_atomic
+from .kernels import runtime
+from .model.spec import MAX_GEARS, CarModel, CarSpec, DiffType
+from .model.surfaces import FRICTION, tire_table
+from .model.terrain import Terrain
+from .physics import layout as L
+from .physics.aero import AIR_DENSITY
+from .physics.body import CONTACT_OMEGA, CONTACT_ZETA, GRAVITY
+from .physics.lanes import LANE_CHOICES
 
 DEFAULT_DT = 1.0 / 200.0  # [s] physics step: 5 ms, stable for every preset (README, "Physics step")
-DEFAULT_LANES = 8  # the kernels' lane group (bitshox_ti.lanes; the fastest here, docs/benchmarks.md)
+DEFAULT_LANES = 8  # the kernels' lane group (bitshox_ti.physics.lanes; the fastest here, docs/benchmarks.md)
 # Below these many cars a kernel runs its loop on the calling thread: Taichi's parallel loop gains
 # nothing there, and dispatching it costs (measured here, 2 threads: classic 100 cars 260 -> 220 µs
 # a launch, 500 cars even, and the README's 200-car run 22.3-23.2 s -> 19.0 s; sim lane groups 200
@@ -238,7 +239,7 @@ class Fleet:
     @property
     def lanes(self) -> int:
         """Cars the step kernels (classic and sim) step together per thread iteration (SIMD lanes,
-        see ``bitshox_ti.lanes``); 1 is the scalar path. Results are bit-identical for every value;
+        see ``bitshox_ti.physics.lanes``); 1 is the scalar path. Results are bit-identical for every value;
         each value compiles its own kernels once."""
         return self._lanes
 
@@ -380,14 +381,16 @@ class Fleet:
     def _classic_kernel(self):
         """The classic kernel this fleet's step launches: its lane width's, serial below
         CLASSIC_SERIAL_BELOW cars."""
-        from .step import step_kernel
+        from .kernels.classic import step_kernel
 
         return step_kernel(self._lanes, serial=self.n_cars < CLASSIC_SERIAL_BELOW)
 
     def _sim_kernel(self):
         """The sim kernel this fleet's step launches (fleets with sim cars): serial below
         SIM_SERIAL_BELOW sim cars."""
-        from .step_sim import sim_step_kernel  # compiled only for fleets with sim cars
+        from .kernels.sim import (
+            sim_step_kernel,  # compiled only for fleets with sim cars
+        )
 
         return sim_step_kernel(self._lanes, serial=len(self.sim_idx) < SIM_SERIAL_BELOW)
 
@@ -396,7 +399,7 @@ class Fleet:
         """Whether every kernel this fleet's step launches is compiled in this process already; if
         not, the next step compiles them (seconds with Taichi's offline cache warm, up to a
         minute with it empty: once per machine and version)."""
-        from .step import is_compiled
+        from .kernels.launch import is_compiled
 
         kernels = ([self._classic_kernel()] if len(self.sim_idx) < self.n_cars else []) + (
             [self._sim_kernel()] if len(self.sim_idx) else [])
@@ -412,7 +415,7 @@ class Fleet:
             raise RuntimeError(f"car {k} has not been placed: call fleet.place(...) before fleet.step()")
         if n == 0:
             return
-        from .step import launch  # compiled on first use, after runtime.init
+        from .kernels.launch import launch  # compiled on first use, after runtime.init
 
         t = self.terrain
         grid = (float(t.cell), float(t.origin[0]), float(t.origin[1]), self.dt, int(n))

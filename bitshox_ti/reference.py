@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import quat
+from .base import quat
 
 
 def _dot(a, b):
@@ -87,7 +87,7 @@ def raycast(terrain, o, d, t_max):
     """First hit of the rays o + t·d (o, d (M, 3), t_max (M,)) with the triangulated terrain, by
     the same cell walk (2-D DDA) as raycast.raycast. Returns hit (M,) bool, t (M,), point (M, 3),
     normal (M, 3), surface (M,) int32; misses give (False, t_max, 0, 0, 0)."""
-    from .terrain import EDGE_SLACK
+    from .model.terrain import EDGE_SLACK
 
     (nx, ny), (ox, oy), cell, heights = terrain.shape, terrain.origin, terrain.cell, terrain.heights
     m = len(o)
@@ -181,7 +181,7 @@ def _stop_limit(force, velocity, mass_share, dt):
 
 def box_contact(terrain, surf_mu, pos, r, vel, omega, box_center, box_half, inv_mass, inv_inertia, k, c, dt):
     """body.box_contact for a batch of cars: force and torque (N, 3) of the box corners."""
-    from .body import BODY_FRICTION
+    from .physics.body import BODY_FRICTION
 
     signs = np.array([[((corner >> b) & 1) * 2.0 - 1.0 for b in range(3)] for corner in range(8)])
     arm = _rot(r[:, None], box_center[:, None] + signs * box_half[:, None])  # (N, 8, 3)
@@ -215,8 +215,8 @@ def box_contact(terrain, surf_mu, pos, r, vel, omega, box_center, box_half, inv_
 def step(car_p, wheel_p, body, wheel_s, ctrl, flags, wheel_o, terrain, surf_mu, dt, n_steps=1):
     """step.step_kernel in NumPy (the classic model; sim cars are left as they are): advance the
     buffers (car-major, see ``layout``; updated in place) by n_steps physics steps of dt, in float64 (stored back as float32 each step)."""
-    from . import layout as L
-    from .body import GRAVITY
+    from .physics import layout as L
+    from .physics.body import GRAVITY
 
     (x0, x1), (y0, y1) = terrain.extent
     steer = ctrl[:, L.STEER] * car_p[:, L.MAX_STEER]

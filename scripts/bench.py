@@ -6,7 +6,7 @@
 
 import sys
 
-from bitshox_ti.cli import main
+from bitshox_ti.commands.cli import main
 
 if __name__ == "__main__":
     sys.exit(main(["bench", *sys.argv[1:]]))

@@ -53,7 +53,7 @@ def _recording_digest(path: Path) -> str:
 
 
 def _cli_run(name: str, argv: list[str], tmp: Path) -> dict:
-    from bitshox_ti.cli import main
+    from bitshox_ti.commands.cli import main
 
     rrd, summary = tmp / f"{name}.rrd", tmp / f"{name}.json"
     code = main([*argv, "--record", str(rrd), "--summary", str(summary), "--quiet"])

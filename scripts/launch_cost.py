@@ -2,7 +2,7 @@
 
     python scripts/launch_cost.py 100 1000
 
-The benchmark's fleet (bitshox_ti.bench: the classic presets mixed on rock_garden at random spots),
+The benchmark's fleet (bitshox_ti.commands.bench: the classic presets mixed on rock_garden at random spots),
 constant controls; 400 launches of 4 physics steps, best of 5 repetitions; prints microseconds per
 launch and car-steps per second.
 The figures in docs/benchmarks.md ("A kept launch context") are this script's.
@@ -11,7 +11,7 @@ The figures in docs/benchmarks.md ("A kept launch context") are this script's.
 import argparse
 import time
 
-from bitshox_ti.bench import _fleet
+from bitshox_ti.commands.bench import _fleet
 
 
 def measure(n: int, launches: int = 400, repeats: int = 5) -> tuple[float, float]:

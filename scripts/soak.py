@@ -23,7 +23,7 @@ import numpy as np
 import psutil
 
 import bitshox_ti as bs
-from bitshox_ti.run import run
+from bitshox_ti.runs.run import run
 
 MEMORY_GROWTH_LIMIT = 1.25  # end-of-run RSS may be at most this × the RSS after warm-up
 

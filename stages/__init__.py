@@ -1,2 +1,2 @@
 """The bundled rally stages (TOML files and their heightmaps), installed as ``bitshox_ti.stages``;
-see :mod:`bitshox_ti.stage`."""
+see :mod:`bitshox_ti.world.stage`."""

@@ -1,12 +1,12 @@
-"""The sim model's resistances (bitshox_ti.aero) against plain NumPy written from the module's
+"""The sim model's resistances (bitshox_ti.physics.aero) against plain NumPy written from the module's
 docstrings, on seeded random inputs through a small test kernel, and the packed coefficients."""
 
 import numpy as np
 import taichi as ti
 
 import bitshox_ti as bs
-from bitshox_ti import aero
-from bitshox_ti import layout as L
+from bitshox_ti.physics import aero
+from bitshox_ti.physics import layout as L
 from bitshox_ti.fleet import pack_sim_params
 
 F2 = ti.types.ndarray(dtype=ti.f32, ndim=2)

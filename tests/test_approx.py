@@ -1,9 +1,9 @@
-"""The kernels' inline arctangent and sine (bitshox_ti.approx) against NumPy in float64."""
+"""The kernels' inline arctangent and sine (bitshox_ti.physics.approx) against NumPy in float64."""
 
 import numpy as np
 import taichi as ti
 
-from bitshox_ti import approx
+from bitshox_ti.physics import approx
 
 F1 = ti.types.ndarray(dtype=ti.f32, ndim=1)
 

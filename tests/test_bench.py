@@ -4,7 +4,7 @@ import json
 import subprocess
 import sys
 
-from bitshox_ti import bench
+from bitshox_ti.commands import bench
 
 
 def test_measure_reports_rates_memory_and_the_numpy_ratio():
@@ -30,7 +30,7 @@ def test_controls_are_autopilot_like_and_deterministic():
 
 def test_bench_command_writes_json_and_markdown(tmp_path):
     out, md = tmp_path / "bench.json", tmp_path / "bench.md"
-    proc = subprocess.run([sys.executable, "-m", "bitshox_ti.cli", "bench", "--sizes", "32", "--threads", "all",
+    proc = subprocess.run([sys.executable, "-m", "bitshox_ti.commands.cli", "bench", "--sizes", "32", "--threads", "all",
                            "--repeats", "1", "--car-steps", "5000", "--skip", "cold-start", "--skip", "recording",
                            "--out", str(out), "--markdown", str(md)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
@@ -59,7 +59,7 @@ def test_the_sim_model_with_another_shape_contact():
 
 def test_quick_preset_is_applied_and_explicit_flags_win(tmp_path):
     out = tmp_path / "quick.json"
-    proc = subprocess.run([sys.executable, "-m", "bitshox_ti.cli", "bench", "--quick", "--sizes", "48", "--car-steps",
+    proc = subprocess.run([sys.executable, "-m", "bitshox_ti.commands.cli", "bench", "--quick", "--sizes", "48", "--car-steps",
                            "4000", "--skip", "cold-start", "--skip", "recording", "--model", "classic",
                            "--out", str(out)],
                           capture_output=True, text=True, timeout=300)
@@ -72,6 +72,6 @@ def test_quick_preset_is_applied_and_explicit_flags_win(tmp_path):
 def test_bench_command_refuses_bad_arguments():
     for args in (["--sizes", "0"], ["--sizes", "ten"], ["--threads", "x"], ["--repeats", "0"], ["--car-steps", "0"],
                  ["--model", "hybrid"], ["--contact-samples", "9"]):
-        proc = subprocess.run([sys.executable, "-m", "bitshox_ti.cli", "bench", *args], capture_output=True, text=True)
+        proc = subprocess.run([sys.executable, "-m", "bitshox_ti.commands.cli", "bench", *args], capture_output=True, text=True)
         assert proc.returncode == 2, args
         assert proc.stderr.startswith("bitshox: error:") and len(proc.stderr.strip().splitlines()) == 1, proc.stderr

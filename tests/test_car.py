@@ -285,14 +285,23 @@ def test_mixed_fleet_car_moves_exactly_as_alone():
             assert np.array_equal(getattr(mixed, field)[i], getattr(s, field)[0]), (i, field)
 
 
+def hilly_terrain(size: float, seed: int = 2026) -> bs.Terrain:
+    """Rolling seeded hills (±3 m over 120 m, 8 cm bumps) with an 80 m tarmac strip along x, grass
+    around (the terrain of the old bitshox-demo)."""
+    hills = bs.Terrain.procedural(size=(size, size), cell=1.0, seed=seed, hill_amplitude=3.0,
+                                  hill_wavelength=120.0, bump_amplitude=0.08, bump_wavelength=3.0)
+    y = hills.origin[1] + np.arange(hills.shape[1]) * hills.cell
+    road = np.abs(y - size / 2) < 40.0
+    surfaces = np.where(road[None, :], bs.Surface.TARMAC, bs.Surface.GRASS).repeat(hills.shape[0], 0)
+    return bs.Terrain.from_heights(hills.heights, hills.cell, surfaces=surfaces)
+
+
 @pytest.mark.parametrize("name", PRESETS)
 def test_stable_on_the_bundled_terrain_at_the_default_step(name):
-    """Every preset, dropped from 0.5 m onto the demo's hills and driven hard for 10 s (full
+    """Every preset, dropped from 0.5 m onto seeded hills and driven hard for 10 s (full
     throttle, steering and braking changes) at the default 5 ms step, stays finite and bounded: no
     speed above what the throttle alone can give (a·t), no spin above 20 rad/s, never launched."""
-    from bitshox_ti.demo import demo_terrain
-
-    terrain = demo_terrain(size=300.0)
+    terrain = hilly_terrain(size=300.0)
     spec = bs.CarSpec.preset(name)
     n = 6
     fleet = bs.Fleet(terrain, spec, count=n)

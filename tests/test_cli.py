@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from bitshox_ti import cli
-from bitshox_ti.drivers import ReplayDriver, ScriptDriver
+from bitshox_ti.commands import cli
+from bitshox_ti.runs.drivers import ReplayDriver, ScriptDriver
 from simcar import sim_spec
 
 
@@ -108,7 +108,7 @@ def test_cars_and_stages_listings(capsys):
 def test_cars_lists_each_presets_model_and_a_sim_cars_engine(capsys, monkeypatch):
     """Classic rows keep their figures (0-100 km/h from throttle_force); a sim car's row has its
     model, the torque curve's peak power and torque and the estimated sprint (marked ~)."""
-    from bitshox_ti import spec as spec_module
+    from bitshox_ti.model import spec as spec_module
 
     sim = sim_spec(name="test_sim")
     presets, preset = spec_module.presets, spec_module.CarSpec.preset.__func__
@@ -191,7 +191,7 @@ def test_run_with_a_sim_car_records_its_engine_and_tires(tmp_path, capsys):
 
 
 def cli_sim_series():
-    from bitshox_ti.telemetry import SIM_SERIES
+    from bitshox_ti.outputs.telemetry import SIM_SERIES
 
     return SIM_SERIES
 
@@ -199,7 +199,7 @@ def cli_sim_series():
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_ctrl_c_ends_the_run_cleanly_with_valid_outputs(tmp_path, sig):
     rrd, summary = tmp_path / "run.rrd", tmp_path / "run.json"
-    proc = subprocess.Popen([sys.executable, "-m", "bitshox_ti.cli", "run", "proving_ground", "--cars", "50",
+    proc = subprocess.Popen([sys.executable, "-m", "bitshox_ti.commands.cli", "run", "proving_ground", "--cars", "50",
                              "--seconds", "3000", "--record", str(rrd), "--summary", str(summary), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
@@ -221,7 +221,7 @@ def test_a_field_larger_than_the_start_starts_in_waves():
     leave once the car before them on their slot has crossed the start line, so their start
     times are later and their stage times are measured from their own start."""
     import bitshox_ti as bs
-    from bitshox_ti.run import run
+    from bitshox_ti.runs.run import run
 
     stage = bs.Stage.load("proving_ground")
     slots = stage.start_slots
@@ -243,12 +243,12 @@ def test_progress_says_when_the_first_step_compiles_the_kernels(monkeypatch):
     to a minute with it empty): the progress callback is told just before it, the bar shows why it
     waits, and the status clears once the cars move. With the kernels compiled, nothing is said."""
     import bitshox_ti as bs
-    from bitshox_ti import step
-    from bitshox_ti.run import COMPILING, run
+    from bitshox_ti.kernels import launch
+    from bitshox_ti.runs.run import COMPILING, run
 
     stage = bs.Stage.load("proving_ground")
     specs = [bs.CarSpec.preset("rally"), bs.CarSpec.preset("rally_sim")]  # both kernels
-    monkeypatch.setattr(step, "_compiled", {})  # as in a fresh process: nothing compiled yet
+    monkeypatch.setattr(launch, "_compiled", {})  # as in a fresh process: nothing compiled yet
     calls = []
     run(stage, specs, seconds=0.5, driver=bs.AutopilotDriver(), progress=calls.append)
     assert calls[0]["compiling"] is True and calls[0]["sim_time"] == 0.0
@@ -272,7 +272,7 @@ def test_laps_on_the_closed_circuit():
     """Two laps of tarmac_circuit: each car records two lap times (line to line), finishes when
     the second ends, and its stage time is the run-up from the grid plus both laps."""
     import bitshox_ti as bs
-    from bitshox_ti.run import run
+    from bitshox_ti.runs.run import run
 
     stage = bs.Stage.load("tarmac_circuit")
     result = run(stage, [bs.CarSpec.preset("sports")] * 2, seconds=600.0, laps=2, driver=bs.AutopilotDriver())
@@ -325,7 +325,7 @@ def test_runs_reproduce_across_runs_and_thread_counts(tmp_path):
     out = []
     for threads in (1, 2):
         summary, rrd = tmp_path / f"s{threads}.json", tmp_path / f"r{threads}.rrd"
-        r = subprocess.run([sys.executable, "-m", "bitshox_ti.cli", "run", "gravel_forest", "--cars", "12",
+        r = subprocess.run([sys.executable, "-m", "bitshox_ti.commands.cli", "run", "gravel_forest", "--cars", "12",
                             "--mix", "rally=0.4,crawler=0.3,rally_sim=0.3", "--seconds", "3", "--seed", "7",
                             "--threads", str(threads), "--summary", str(summary), "--record", str(rrd), "--quiet"],
                            capture_output=True, text=True, timeout=600)

@@ -18,8 +18,10 @@ import pygame  # noqa: E402  (the test extra installs it: these tests must run, 
 import pytest  # noqa: E402
 import rerun.chunk as rc  # noqa: E402
 
-from bitshox_ti import cli, drive, quat  # noqa: E402
-from bitshox_ti.drive import (  # noqa: E402
+from bitshox_ti.commands import cli, drive  # noqa: E402
+
+from bitshox_ti.base import quat
+from bitshox_ti.commands.drive import (  # noqa: E402
     Binding,
     ChaseCamera,
     Gamepad,
@@ -34,8 +36,8 @@ from bitshox_ti.drive import (  # noqa: E402
     dead_zone,
     ramp,
 )
-from bitshox_ti.spec import CarSpec  # noqa: E402
-from bitshox_ti.stage import Stage  # noqa: E402
+from bitshox_ti.model.spec import CarSpec  # noqa: E402
+from bitshox_ti.world.stage import Stage  # noqa: E402
 from simcar import sim_spec  # noqa: E402
 
 XBOX_MAPPING = {"a": "b0", "b": "b1", "y": "b3", "leftshoulder": "b4", "rightshoulder": "b5", "leftx": "a0",
@@ -370,7 +372,7 @@ def test_chase_camera_sits_behind_the_car_and_looks_at_it():
 
 
 def test_chase_camera_stays_above_the_terrain():
-    from bitshox_ti.terrain import Terrain
+    from bitshox_ti.model.terrain import Terrain
 
     heights = np.zeros((50, 50))
     heights[:20, :] = 10.0  # a wall behind the car
@@ -716,7 +718,7 @@ def test_without_pygame_the_command_says_how_to_install_it():
 
 
 def test_importing_the_package_does_not_import_pygame():
-    code = "import sys, bitshox_ti, bitshox_ti.drive, bitshox_ti.cli; print('pygame' in sys.modules)"
+    code = "import sys, bitshox_ti, bitshox_ti.commands.drive, bitshox_ti.commands.cli; print('pygame' in sys.modules)"
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert p.returncode == 0 and p.stdout.strip() == "False"
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import bitshox_ti as bs
-from bitshox_ti import drivers
-from bitshox_ti import layout as L
+from bitshox_ti.runs import drivers
+from bitshox_ti.physics import layout as L
 
 
 def _state(n):
@@ -94,7 +94,7 @@ def test_control_rate_is_validated():
 def test_autopilot_completes_the_proving_ground_with_every_preset():
     """One car of each preset, autopiloted down the proving ground's straight, all finish, none
     rolls, none leaves the road; each stops before the road's end."""
-    from bitshox_ti.run import run
+    from bitshox_ti.runs.run import run
 
     stage = bs.Stage.load("proving_ground")
     names = bs.presets()
@@ -182,7 +182,7 @@ def test_route_tracker_keeps_still_cars_and_projects_the_rest():
 
 
 def stage_tracker(route):
-    from bitshox_ti.stage import RouteTracker
+    from bitshox_ti.world.stage import RouteTracker
 
     return RouteTracker(route, 0.0)
 
@@ -248,7 +248,7 @@ def test_autopilot_stability_control_countersteers_a_sliding_sim_car():
     heading slides: the autopilot gives it no throttle and points its front wheels along the
     velocity, road-wheel angle β = −0.2 rad (steer β/max_steer); at 0.02 rad (inside SLIDE_ANGLE),
     and for a classic car sliding the same, the controls are those of the autopilot without it."""
-    from bitshox_ti import quat
+    from bitshox_ti.base import quat
 
     stage = bs.Stage.load("proving_ground")
     specs = [bs.CarSpec.preset("sports_sim"), bs.CarSpec.preset("sports_sim"), bs.CarSpec.preset("sports")]

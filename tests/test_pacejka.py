@@ -1,4 +1,4 @@
-"""The sim model's tire laws (bitshox_ti.pacejka) against plain NumPy written from the module's
+"""The sim model's tire laws (bitshox_ti.physics.pacejka) against plain NumPy written from the module's
 docstrings, on seeded random inputs evaluated through a small test kernel, and the Magic Formula
 curves of every surface (surfaces.MAGIC_FORMULA) against their analytic peak."""
 
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from bitshox_ti import layout as L
-from bitshox_ti import pacejka as pj
-from bitshox_ti import surfaces
+from bitshox_ti.physics import layout as L
+from bitshox_ti.physics import pacejka as pj
+from bitshox_ti.model import surfaces
 
 F2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
 

@@ -1,10 +1,10 @@
-"""The sim model's powertrain laws (bitshox_ti.powertrain) against plain NumPy written from the
+"""The sim model's powertrain laws (bitshox_ti.physics.powertrain) against plain NumPy written from the
 module's docstrings, on seeded random inputs evaluated through a small test kernel."""
 
 import numpy as np
 import taichi as ti
 
-from bitshox_ti import powertrain as pt
+from bitshox_ti.physics import powertrain as pt
 
 F2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
 MAX_POINTS = 16

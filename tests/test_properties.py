@@ -34,14 +34,14 @@ from hypothesis.extra import numpy as hnp
 from PIL import Image
 
 import bitshox_ti as bs
-from bitshox_ti import cli
-from bitshox_ti.drivers import ReplayDriver, ScriptDriver
-from bitshox_ti.spec import CarSpec
-from bitshox_ti.stage import Stage
-from bitshox_ti.terrain import MAX_POINTS, Terrain
+from bitshox_ti.commands import cli
+from bitshox_ti.runs.drivers import ReplayDriver, ScriptDriver
+from bitshox_ti.model.spec import CarSpec
+from bitshox_ti.world.stage import Stage
+from bitshox_ti.model.terrain import MAX_POINTS, Terrain
 
 REPO = Path(__file__).resolve().parent.parent
-PRESETS = REPO / "bitshox_ti" / "presets"
+PRESETS = REPO / "bitshox_ti" / "model" / "presets"
 STAGES = REPO / "stages"
 
 # Hypothesis with function-scoped fixtures (tmp_path, capsys): each example overwrites its files.
@@ -574,7 +574,7 @@ def test_heightmap_limit_is_checked_before_the_pixels(tmp_path, monkeypatch):
     """The documented limit (terrain.MAX_POINTS) applies to images, whatever their data."""
     path = tmp_path / "map.png"
     _hill_png(path, size=(64, 64))
-    monkeypatch.setattr("bitshox_ti.terrain.MAX_POINTS", 64 * 64 - 1)
+    monkeypatch.setattr("bitshox_ti.model.terrain.MAX_POINTS", 64 * 64 - 1)
     with pytest.raises(ValueError, match=r"grid of 64×64 = 4096 points exceeds the maximum of 4095"):
         Terrain.from_image(path, cell=1.0, height_scale=1.0)
 

@@ -1,15 +1,15 @@
-"""bitshox_ti.raycast against float64 brute force over every triangle of small random terrains."""
+"""bitshox_ti.physics.raycast against float64 brute force over every triangle of small random terrains."""
 
 import numpy as np
 import pytest
 import taichi as ti
 
-from bitshox_ti import runtime
+from bitshox_ti.kernels import runtime
 
 runtime.init()
 
-from bitshox_ti.raycast import raycast, terrain_height  # noqa: E402  (after Taichi is initialised)
-from bitshox_ti.terrain import Terrain  # noqa: E402
+from bitshox_ti.physics.raycast import raycast, terrain_height  # noqa: E402  (after Taichi is initialised)
+from bitshox_ti.model.terrain import Terrain  # noqa: E402
 from brute import first_hits, triangles  # noqa: E402
 
 F32_2 = ti.types.ndarray(dtype=ti.f32, ndim=2)

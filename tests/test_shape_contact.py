@@ -8,8 +8,8 @@ import pytest
 import taichi as ti
 
 import bitshox_ti as bs
-from bitshox_ti import raycast as rc
-from bitshox_ti.suspension import spring_length
+from bitshox_ti.physics import raycast as rc
+from bitshox_ti.physics.suspension import spring_length
 from brute import first_hits, triangles
 
 F2 = ti.types.ndarray(dtype=ti.f32, ndim=2)

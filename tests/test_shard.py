@@ -1,4 +1,4 @@
-"""Shards of one run (bitshox_ti.shard): the slicing, per-car equality with the unsharded run where
+"""Shards of one run (bitshox_ti.runs.shard): the slicing, per-car equality with the unsharded run where
 nothing couples the shards, merged summaries and recordings (the real `rerun rrd merge`), errors."""
 
 import json
@@ -12,9 +12,10 @@ import pytest
 import rerun.chunk as rc
 
 import bitshox_ti as bs
-from bitshox_ti import cli
-from bitshox_ti.run import run
-from bitshox_ti.shard import Shard, load_summary, merge_summaries, shards
+from bitshox_ti.commands import cli
+from bitshox_ti.runs.run import run
+from bitshox_ti.runs.shard import Shard, shards
+from bitshox_ti.runs.summary import load_summary, merge_summaries
 
 RERUN = Path(sys.executable).with_name("rerun")
 
@@ -396,14 +397,14 @@ def test_drivers_for_a_block_of_the_field():
 
 
 def test_sweep_pilot_for_a_block():
-    from bitshox_ti.sweep import SoloAutopilot
+    from bitshox_ti.commands.sweep import SoloAutopilot
 
     d = SoloAutopilot(np.array([0, 1, 2, 3, 0, 1]), seed=1).for_cars(range(2, 5), 6)
     assert d.repeat.tolist() == [2, 3, 0] and d.car_index.tolist() == [2, 3, 4]
 
 
 def test_a_shard_recording_needs_the_field(straight, tmp_path):
-    from bitshox_ti.telemetry import Recording
+    from bitshox_ti.outputs.telemetry import Recording
 
     stage = bs.Stage.load(straight)
     fleet = bs.Fleet(stage.terrain, bs.CarSpec.preset("rally"), count=2)

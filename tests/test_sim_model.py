@@ -11,10 +11,10 @@ import pytest
 import taichi as ti
 
 import bitshox_ti as bs
-from bitshox_ti import layout as L
-from bitshox_ti import surfaces
+from bitshox_ti.physics import layout as L
+from bitshox_ti.model import surfaces
 from bitshox_ti.fleet import axle_loads
-from bitshox_ti.suspension import anti_roll_force
+from bitshox_ti.physics.suspension import anti_roll_force
 
 G = 9.81
 F2 = ti.types.ndarray(dtype=ti.f32, ndim=2)

@@ -4,7 +4,7 @@ field, the value and what is allowed."""
 import pytest
 
 import bitshox_ti as bs
-from bitshox_ti.spec import SIM_DEFAULTS, SIM_REQUIRED, CarModel, DiffType
+from bitshox_ti.model.spec import SIM_DEFAULTS, SIM_REQUIRED, CarModel, DiffType
 
 SIM = dict(model="sim", throttle_force=None, wheel_inertia_front=1.1, wheel_inertia_rear=1.0,
            engine_rpm=[800, 3000, 5000, 7000], engine_torque=[200, 300, 320, 280], idle_rpm=900,

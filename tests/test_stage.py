@@ -1,4 +1,4 @@
-"""bitshox_ti.stage: routes (spline, projection, interpolation), the bundled stages, spawn layouts,
+"""bitshox_ti.world.stage: routes (spline, projection, interpolation), the bundled stages, spawn layouts,
 terrain building and every load error naming the file and the key."""
 
 import dataclasses
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from bitshox_ti.stage import Route, Stage, stages
-from bitshox_ti.surfaces import Surface
+from bitshox_ti.world.stage import Route, Stage, stages
+from bitshox_ti.model.surfaces import Surface
 
 REPO = Path(__file__).resolve().parent.parent
 BUNDLED = ["gravel_forest", "proving_ground", "rock_garden", "snow_pass", "tarmac_circuit"]

@@ -5,10 +5,10 @@ import pytest
 
 import bitshox_ti as bs
 from bitshox_ti import fleet as fleet_module
-from bitshox_ti import layout as L
+from bitshox_ti.physics import layout as L
 from bitshox_ti import reference as ref
-from bitshox_ti.lanes import LANE_CHOICES
-from bitshox_ti.surfaces import FRICTION
+from bitshox_ti.physics.lanes import LANE_CHOICES
+from bitshox_ti.model.surfaces import FRICTION
 
 
 def _fleet(stage, n, seed):
@@ -78,25 +78,25 @@ def test_short_run_tracks_numpy():
 
 
 def _plain_step(fleet, n):
-    """n steps of a classic fleet through Taichi's own kernel call (no step.launch), compiled with
-    the classic kernel's options as step.launch compiles it."""
-    from bitshox_ti import step
+    """n steps of a classic fleet through Taichi's own kernel call (no launch.launch), compiled with
+    the classic kernel's options as launch.launch compiles it."""
+    from bitshox_ti.kernels import launch
 
     t = fleet.terrain
-    with step._compile_config(step.LANE_COMPILE):
+    with launch._compile_config(launch.LANE_COMPILE):
         fleet._classic_kernel()(fleet.car_p, fleet.wheel_p, fleet.body, fleet.wheel_s, fleet.ctrl, fleet.flags,
                                       fleet.wheel_o, fleet._heights, fleet._surfaces, fleet._surf_mu, float(t.cell),
                                       float(t.origin[0]), float(t.origin[1]), fleet.dt, n)
 
 
 def test_direct_launch_matches_the_plain_kernel_call():
-    # Fleet.step launches the compiled kernel directly after the first call (step.launch); the
+    # Fleet.step launches the compiled kernel directly after the first call (launch.launch); the
     # result must be the plain Taichi call's, to the bit.
-    from bitshox_ti import step
+    from bitshox_ti.kernels import launch
 
     a, b = _fleet("rock_garden", 64, seed=9), _fleet("rock_garden", 64, seed=9)
     a.step(3)
-    assert step._compiled.get(a._classic_kernel()) is not None  # the direct path is in use
+    assert launch._compiled.get(a._classic_kernel()) is not None  # the direct path is in use
     for _ in range(3):
         _plain_step(b, 1)
     for name in ("body", "wheel_s", "wheel_o", "flags"):
@@ -104,9 +104,9 @@ def test_direct_launch_matches_the_plain_kernel_call():
 
 
 def test_kept_launch_context_follows_the_buffers():
-    # step.launch keeps the launch context of the buffers last passed (step._Prepared); fleets
+    # launch.launch keeps the launch context of the buffers last passed (launch._Prepared); fleets
     # stepped in turn must each get their own results, to the bit, as when stepped alone.
-    from bitshox_ti import step
+    from bitshox_ti.kernels import launch
 
     alone = _fleet("rock_garden", 48, seed=11)
     for _ in range(4):
@@ -114,9 +114,9 @@ def test_kept_launch_context_follows_the_buffers():
     a, b = _fleet("rock_garden", 48, seed=11), _fleet("rock_garden", 80, seed=12)
     a.step(2)
     kernel = a._classic_kernel()
-    kept = step._prepared[kernel]
+    kept = launch._prepared[kernel]
     a.step(2)
-    assert step._prepared[kernel] is kept  # same buffers: the context is reused
+    assert launch._prepared[kernel] is kept  # same buffers: the context is reused
     b.step(2)  # other buffers: a new context, then back to a's
     a.step(2)
     b.step(2)
@@ -135,7 +135,7 @@ def test_kept_launch_context_follows_the_buffers():
 
 
 def test_lane_groups_compute_exactly_what_the_scalar_path_computes(monkeypatch):
-    # Both kernels step lane groups of W cars (bitshox_ti.lanes); W = 1 is one car per loop
+    # Both kernels step lane groups of W cars (bitshox_ti.physics.lanes); W = 1 is one car per loop
     # iteration. Every W gives the same bits, and the serial loops small fleets use (both kernels;
     # the last run makes both parallel) the parallel ones': a fleet that is no multiple of W (a last,
     # partial group), sim cars interleaved (skipped lanes), parked cars, cars placed on their roof

@@ -4,7 +4,7 @@ import numpy as np
 import taichi as ti
 
 from bitshox_ti import reference as ref
-from bitshox_ti import suspension as sus
+from bitshox_ti.physics import suspension as sus
 
 F2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
 

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import bitshox_ti as bs
-from bitshox_ti import cli
-from bitshox_ti.drivers import ConstantDriver
-from bitshox_ti.sweep import SweepResult, make_params, parse_vary
+from bitshox_ti.commands import cli
+from bitshox_ti.runs.drivers import ConstantDriver
+from bitshox_ti.commands.sweep import SweepResult, make_params, parse_vary
 
 RALLY = bs.CarSpec.preset("rally")
 
@@ -218,10 +218,10 @@ def test_ray_retries_a_batch_whose_worker_was_killed(ray_local, in_process_table
 def test_ray_giving_up_on_a_batch_keeps_the_rest(ray_local, in_process_table, tmp_path, monkeypatch):
     """A batch whose worker dies on every retry: one clear error, the finished rows saved; the same
     sweep again (without the fault) completes to the same table."""
-    from bitshox_ti import sweep as _  # noqa: F401  (bs.sweep is the function; the module is in sys.modules)
-    from bitshox_ti.sweep import SweepError
+    from bitshox_ti.commands import sweep as _  # noqa: F401  (bs.sweep is the function; the module is in sys.modules)
+    from bitshox_ti.commands.sweep import SweepError
 
-    monkeypatch.setattr(sys.modules["bitshox_ti.sweep"], "RAY_MAX_RETRIES", 1)  # 2 deaths, not 4: quicker
+    monkeypatch.setattr(sys.modules["bitshox_ti.commands.sweep"], "RAY_MAX_RETRIES", 1)  # 2 deaths, not 4: quicker
     marker = tmp_path / "crashed"
     with pytest.raises(SweepError, match=r"a Ray task failed .* are saved in .*results.csv: run the same sweep again"):
         bs.sweep("proving_ground", "rally", out=tmp_path / "ray", ray="local", _crash_worker=(str(marker), 2),
@@ -333,8 +333,8 @@ def test_vary_parsing_and_shorthands():
 def test_the_sweep_bar_says_when_a_batch_compiles_the_kernels():
     """A sweep's first batch compiles the kernels (run's progress dict's ``compiling``): the bar
     says so instead of sitting at 0 variants, and the status clears once the batch steps."""
-    from bitshox_ti.run import COMPILING
-    from bitshox_ti.sweep import _Bar
+    from bitshox_ti.runs.run import COMPILING
+    from bitshox_ti.commands.sweep import _Bar
 
     bar = _Bar(True, "stage_time", "min")
     bar.start(4, 0, {})

@@ -11,9 +11,9 @@ import pytest
 import rerun.chunk as rc
 
 import bitshox_ti as bs
-from bitshox_ti import telemetry
-from bitshox_ti.quat import rotate as _rotate
-from bitshox_ti.telemetry import FORCE_SCALE, ROUTE_LIFT, Recording, terrain_mesh
+from bitshox_ti.outputs import telemetry
+from bitshox_ti.base.quat import rotate as _rotate
+from bitshox_ti.outputs.telemetry import FORCE_SCALE, ROUTE_LIFT, Recording, terrain_mesh
 from simcar import sim_spec
 
 RERUN = Path(sys.executable).parent / "rerun"
@@ -244,7 +244,7 @@ def test_stage_route_strips_markers_and_lift(tmp_path):
     np.testing.assert_allclose(markers[:, :2], [[5, 20], [75, 20]], atol=1e-5)
     assert len(_static(chunks, "/world/stage/marker_lines", "strips")) == 2
 
-    # A stage that places its start and finish lines (as bitshox_ti.stage.Stage does): markers there.
+    # A stage that places its start and finish lines (as bitshox_ti.world.stage.Stage does): markers there.
     stage = _stage(terrain, [[5, 20], [75, 20]], 8.0, False)
     stage.start_s = lambda n: 10.0 + n  # the field's size moves the start line
     stage.finish_s = 60.0
@@ -311,7 +311,7 @@ def test_bad_arguments_are_errors(tmp_path):
 def test_tracked_wheels_have_transforms_in_the_car_frame(tmp_path):
     """Each tracked wheel: one Transform3D row per frame, translation = the wheel centre in the
     car frame, rotation = steer about Z then spin about Y."""
-    from bitshox_ti import quat
+    from bitshox_ti.base import quat
 
     terrain = bs.Terrain.flat(size=(60.0, 40.0), cell=2.0)
     fleet = bs.Fleet(terrain, bs.CarSpec.preset("sports"))

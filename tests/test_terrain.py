@@ -1,4 +1,4 @@
-"""bitshox_ti.terrain: constructors, validation, image import, procedural terrain and NumPy queries."""
+"""bitshox_ti.model.terrain: constructors, validation, image import, procedural terrain and NumPy queries."""
 
 import hashlib
 
@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from PIL import Image, PngImagePlugin
 
-from bitshox_ti import terrain as terrain_module
-from bitshox_ti.surfaces import Surface
-from bitshox_ti.terrain import Terrain
+from bitshox_ti.model import terrain as terrain_module
+from bitshox_ti.model.surfaces import Surface
+from bitshox_ti.model.terrain import Terrain
 
 # --- flat ---
 

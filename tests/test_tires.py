@@ -4,7 +4,7 @@ import numpy as np
 import taichi as ti
 
 from bitshox_ti import reference as ref
-from bitshox_ti import tires
+from bitshox_ti.physics import tires
 
 F2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
 

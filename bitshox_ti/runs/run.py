@@ -7,7 +7,7 @@ ends the run cleanly: the recording and the summary still cover what ran, and th
 
 ``run(..., shard=Shard(K, N, cars))`` (``bitshox run ... --shard K/N``) runs one shard of a field:
 ``specs`` and ``names`` are the whole field's, the process simulates only the shard's block of cars
-and writes their outcomes under their global indices (see ``bitshox_ti.shard``).
+and writes their outcomes under their global indices (see ``bitshox_ti.runs.shard``).
 """
 
 from __future__ import annotations
@@ -21,16 +21,16 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, runtime
+from .. import __version__
+from ..base.files import part_path, read_npz, write_atomic
+from ..fleet import Fleet, FleetState
+from ..kernels import runtime
+from ..model.spec import CarSpec
 from .drivers import AutopilotDriver, ControlLog, Driver
-from .files import part_path, read_npz, write_atomic
-from .fleet import Fleet, FleetState
 from .outcomes import Outcomes, aggregates, per_preset
 from .shard import Shard
 from .shard import recording_id as derive_recording_id
-from .spec import CarSpec
-
-SUMMARY_SCHEMA = "bitshox.run-summary/1"
+from .summary import SUMMARY_SCHEMA
 
 
 def write_json(path: str | Path, data: dict) -> None:
@@ -63,7 +63,7 @@ def run(stage, specs: Sequence[CarSpec] | None, *, seconds: float, driver: Drive
     ``track``: global indices) are the whole field's; only the shard's block of cars is simulated,
     with the positions, specs, names, paces and seeds they have in the whole run (the driver is
     ``driver.for_cars(block, field)``), and the summary holds their results under their global
-    indices, with ``shard`` set (see ``bitshox_ti.shard`` for what differs from an unsharded run).
+    indices, with ``shard`` set (see ``bitshox_ti.runs.shard`` for what differs from an unsharded run).
     A shard's recording has the run's ``recording_id`` (default: derived from the run's settings,
     the same in every shard) and entity paths of its own, for ``rerun rrd merge``. Not with
     ``resume`` or ``checkpoint_every``. ``recording_id``: the recording's Rerun recording id
@@ -157,7 +157,7 @@ def run(stage, specs: Sequence[CarSpec] | None, *, seconds: float, driver: Drive
 
     recording = None
     if record:
-        from .telemetry import Recording
+        from ..outputs.telemetry import Recording
 
         record = Path(record)
         if shard is not None:

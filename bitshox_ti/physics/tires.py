@@ -7,7 +7,7 @@ would stop that velocity within the step. So a braked car decelerates at Σ brak
 then holds (on a slope its tires can hold) with neither jitter nor creep, and braking never pushes
 a car backwards.
 
-Vectors are one car's vec3 or a lane group's (3, W) (:mod:`bitshox_ti.lanes`), scalars alike.
+Vectors are one car's vec3 or a lane group's (3, W) (:mod:`bitshox_ti.physics.lanes`), scalars alike.
 """
 
 import taichi as ti

@@ -11,7 +11,7 @@ bound of any step below 10 ms) that can push but never pull, with Coulomb fricti
 μ_c·surface multiplier, capped so it never reverses the corner's sliding within a step.
 
 Each function takes one car's values (vec3, a 3×3 rotation) or a lane group's (W-vectors, (3, W)
-vectors, a (9, W) rotation; :mod:`bitshox_ti.lanes`): the same arithmetic either way.
+vectors, a (9, W) rotation; :mod:`bitshox_ti.physics.lanes`): the same arithmetic either way.
 """
 
 import taichi as ti
@@ -36,7 +36,7 @@ from .lanes import (
     vec3,
     zero3,
 )
-from .raycast import _cell_index, _normal, terrain_plane
+from .raycast import cell_index, plane_normal, terrain_plane
 from .tires import stop_limit
 
 CONTACT_OMEGA = 60.0  # [rad/s] body-box contact natural frequency on 4 corners
@@ -114,8 +114,8 @@ def corner_offset(box_center, box_half, corner):
 @ti.func
 def terrain_surface(surfaces: ti.template(), cell, ox, oy, x, y):
     """Surface id of the cell holding (x, y), clamped to the grid."""
-    i = _cell_index((x - ox) / cell, surfaces.shape[0])
-    j = _cell_index((y - oy) / cell, surfaces.shape[1])
+    i = cell_index((x - ox) / cell, surfaces.shape[0])
+    j = cell_index((y - oy) / cell, surfaces.shape[1])
     return gather(surfaces, i, j)
 
 
@@ -156,7 +156,7 @@ def box_contact(heights: ti.template(), surfaces: ti.template(), surf_mu: ti.tem
                 arm = rotate(r, corner_offset(box_center, box_half, corner))
                 p = pos + arm
                 h = load(ground, n_in, 4 * corner + 1)
-                n = _normal(load(ground, n_in, 4 * corner + 2), load(ground, n_in, 4 * corner + 3), cell)
+                n = plane_normal(load(ground, n_in, 4 * corner + 2), load(ground, n_in, 4 * corner + 3), cell)
                 depth = (h - row(p, 2)) * row(n, 2)
                 v = vel + cross(omega, arm)
                 vn = dot(v, n)

@@ -16,22 +16,22 @@
 
 A run's summary figures (:func:`aggregates`, :func:`per_preset`) are computed from the per-car
 records as written (``Outcomes.records``), so that they can be recomputed exactly from the records
-of a summary, e.g. of the shards of one run merged (``bitshox_ti.shard.merge_summaries``).
+of a summary, e.g. of the shards of one run merged (``bitshox_ti.runs.shard.merge_summaries``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import quat
-from .fleet import FleetState
-from .stage import RouteTracker
+from ..base import quat
+from ..fleet import FleetState
+from ..world.stage import RouteTracker
 
 
 class Outcomes:
     def __init__(self, stage, n_cars: int, *, laps: int = 1, tracker: RouteTracker | None = None,
                  field: int | None = None):
-        """``field``: the cars of the whole run when these are a shard's (``bitshox_ti.shard``): the
+        """``field``: the cars of the whole run when these are a shard's (``bitshox_ti.runs.shard``): the
         start line is the whole field's (default ``n_cars``)."""
         if not isinstance(laps, int) or laps < 1:
             raise ValueError(f"laps={laps!r}: must be a positive integer")

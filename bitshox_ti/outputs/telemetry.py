@@ -83,7 +83,7 @@ Entity layout (*static* = logged once, for all times; *frame* = every :meth:`Rec
   time (``sim_time`` = ``fleet.time``; ``step`` = ``fleet.steps`` where ``log`` is given physics
   steps, as by default, else the last frame's ``step``).
 
-A shard's recording (``shard=``, one process's block of a larger run, see ``bitshox_ti.shard``)
+A shard's recording (``shard=``, one process's block of a larger run, see ``bitshox_ti.runs.shard``)
 is made to be merged with the other shards' by ``rerun rrd merge``: it uses the run's recording id
 (``recording_id=``), names cars by their global index (``car_<i>``, the events' "car i"), logs its
 fleet under ``world/fleet/shard_<K>/{bodies,wheels}`` and its fleet series under
@@ -112,11 +112,11 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from . import layout as L
-from . import quat
-from .fleet import Fleet
-from .surfaces import COLOR
-from .terrain import Terrain
+from ..base import quat
+from ..fleet import Fleet
+from ..model.surfaces import COLOR
+from ..model.terrain import Terrain
+from ..physics import layout as L
 
 WHEELS = ("fl", "fr", "rl", "rr")
 INPUTS = ("throttle", "brake", "steer")
@@ -264,11 +264,11 @@ class Recording:
     ``Recording(path, fleet, stage=None, track=(0,), class_names=None)``. ``stage`` (duck-typed, may
     be None) has ``.name``, ``.terrain`` and ``.route`` (``.points`` (M, 2) [m], ``.width`` [m],
     ``.closed``; ``.s`` is not needed), and optionally ``start_s(n)`` and ``finish_s`` [m] for the
-    markers (as ``bitshox_ti.stage.Stage`` has); without one the scene is the fleet's terrain. ``track``: the cars (indices)
+    markers (as ``bitshox_ti.world.stage.Stage`` has); without one the scene is the fleet's terrain. ``track``: the cars (indices)
     whose transform, force arrows and time series are recorded (keep it to a few). ``class_names``:
     one name per car (e.g. its preset) for the annotation classes; default each car's ``spec.name``.
     ``recording_id``: the Rerun recording id (default a random one). ``shard`` (a
-    ``bitshox_ti.shard.Shard`` whose block is this fleet) with ``field_specs`` (one spec per car of
+    ``bitshox_ti.runs.shard.Shard`` whose block is this fleet) with ``field_specs`` (one spec per car of
     the whole field) makes a shard's recording (see the module docstring): then ``track`` and
     ``class_names`` are of the whole field (global indices, one name per car of the field).
     The file is created at the first ``log`` (or at ``close``, if none). Use it as a context manager or

@@ -6,7 +6,7 @@ likewise, closed; anything else is outside. Points up to ``EDGE_SLACK`` (1e-4) c
 count as on it (heights extrapolate the edge cell), so that coordinates computed as origin + i·cell
 are not lost to rounding.
 
-Surfaces: ``surfaces[i, j]`` is a :class:`~bitshox_ti.surfaces.Surface` id (int32) per grid point;
+Surfaces: ``surfaces[i, j]`` is a :class:`~bitshox_ti.model.surfaces.Surface` id (int32) per grid point;
 cell (i, j) = [x_i, x_i+1] × [y_j, y_j+1] takes the surface of its lower-left point (i, j). The last
 row and column of ``surfaces`` therefore only matter as the grid's shape.
 
@@ -21,7 +21,7 @@ coordinates u = (x − x_i)/cell, v = (y − y_j)/cell in [0, 1]:
 The normal is the upward unit normal of the triangle's plane, (−∂h/∂x, −∂h/∂y, 1)/norm. A point on
 an interior cell edge belongs to the cell above/right of it (floor of its grid coordinate); the
 height is continuous, so only the normal and surface depend on that choice.
-:mod:`bitshox_ti.raycast` evaluates the same triangulation on the device.
+:mod:`bitshox_ti.physics.raycast` evaluates the same triangulation on the device.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
+from ..base.rng import splitmix
 from .surfaces import Surface
 
 # Largest grid accepted (points): 4096 × 4096, i.e. 64 MiB of float32 heights plus 64 MiB of ids,
@@ -45,17 +46,13 @@ MAX_POINTS = 16_777_216
 
 # Tolerance [cells] for points just outside the grid edge: absorbs the rounding of coordinates
 # computed as origin + i·cell, in f32 too (device state), for grids up to a few thousand cells.
-# Shared with bitshox_ti.raycast so host and device agree on what is inside.
+# Shared with bitshox_ti.physics.raycast so host and device agree on what is inside.
 EDGE_SLACK = 1e-4
 
 # Image modes read by from_image, with the pixel value that maps to height_scale.
 _IMAGE_FULL_SCALE = {"L": 255, "I;16": 65535, "I;16B": 65535, "I": 65535}
 
-# splitmix64 constants (Steele, Lea & Flood 2014): a bijective 64-bit mixer, used as a counter-based
-# hash so procedural terrain depends only on (seed, octave, lattice i, lattice j).
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
-_MIX2 = np.uint64(0x94D049BB133111EB)
+# Procedural terrain hashes (seed, octave, lattice i, lattice j) with base.rng.splitmix.
 
 
 def _number(field: str, value: Any, *, minimum: float | None = None, strict: bool = False) -> float:
@@ -112,13 +109,6 @@ def _surface_grid(surfaces: Any, shape: tuple[int, int]) -> np.ndarray:
     raise ValueError(f"surfaces: array dtype {arr.dtype} not allowed; use surface names (str) or integer ids")
 
 
-def _splitmix(h: np.ndarray) -> np.ndarray:
-    h = h + _GOLDEN
-    h = (h ^ (h >> np.uint64(30))) * _MIX1
-    h = (h ^ (h >> np.uint64(27))) * _MIX2
-    return h ^ (h >> np.uint64(31))
-
-
 def _value_noise(x: np.ndarray, y: np.ndarray, wavelength: float, seed: int, octave: int) -> np.ndarray:
     """Value noise in [−1, 1] on the grid x (nx,) × y (ny,) [m]; lattice spacing `wavelength` [m].
 
@@ -126,7 +116,7 @@ def _value_noise(x: np.ndarray, y: np.ndarray, wavelength: float, seed: int, oct
     smoothstep interpolation (C² smooth). Only exactly rounded float64 +, −, × are used, so the
     result is bit-identical on every machine.
     """
-    key = _splitmix(np.array([seed], dtype=np.uint64) ^ _splitmix(np.array([octave], dtype=np.uint64)))
+    key = splitmix(np.array([seed], dtype=np.uint64) ^ splitmix(np.array([octave], dtype=np.uint64)))
 
     def axis(coord: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         scaled = coord / wavelength
@@ -149,7 +139,7 @@ def _value_noise(x: np.ndarray, y: np.ndarray, wavelength: float, seed: int, oct
         ai, ai1 = np.searchsorted(ci, li), np.searchsorted(ci, li + 1)
         aj, aj1 = np.searchsorted(cj, lj), np.searchsorted(cj, lj + 1)
         ci, cj = ci.astype(np.uint64), cj.astype(np.uint64)
-    h = _splitmix(_splitmix(key ^ ci)[:, None] ^ cj[None, :])
+    h = splitmix(splitmix(key ^ ci)[:, None] ^ cj[None, :])
     lattice_values = (h >> np.uint64(11)).astype(np.float64) * (2.0 / 2**53) - 1.0
     # Interpolate along x on the (small) lattice first, then along y on the full grid.
     rows = lattice_values[ai] * (1.0 - si)[:, None] + lattice_values[ai1] * si[:, None]

@@ -2,7 +2,7 @@
 
 ``sweep(stage, base_spec, vary={...}, ...)`` (and ``bitshox sweep``) builds variants of a car spec
 by a grid, random or Sobol samples or a CMA-ES optimiser, drives each variant ``repeats`` times
-and ranks them by an objective. Every car of a fleet run (``bitshox_ti.run.run``) is one variant ×
+and ranks them by an objective. Every car of a fleet run (``bitshox_ti.runs.run.run``) is one variant ×
 one repeat, so one fleet run evaluates a whole batch of variants.
 
 Each car drives alone: every car starts from the pole position of the stage (its first start slot,
@@ -40,10 +40,10 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
-from .body import GRAVITY
-from .drivers import AutopilotDriver, ConstantDriver, Driver, ScriptDriver
-from .spec import _AXLE_FIELDS, CarSpec, _numeric_fields
+from .. import __version__
+from ..model.spec import AXLE_FIELDS, CarSpec, numeric_fields
+from ..physics.body import GRAVITY
+from ..runs.drivers import AutopilotDriver, ConstantDriver, Driver, ScriptDriver
 
 SCHEMA = "bitshox.sweep/1"
 METHODS = ("grid", "random", "sobol", "cmaes")
@@ -81,7 +81,7 @@ class SweepError(RuntimeError):
 def varying_fields() -> list[str]:
     """Names ``vary`` accepts: every numeric car field, ``drive`` (a list of values), and the
     per-axle shorthands (``friction`` sets friction_front and friction_rear to one value)."""
-    return _numeric_fields() + ["drive"] + list(_AXLE_FIELDS)
+    return numeric_fields() + ["drive"] + list(AXLE_FIELDS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -149,7 +149,7 @@ def make_params(base: CarSpec, vary: dict[str, Any], *, what: str = "vary") -> l
             close = difflib.get_close_matches(str(name), allowed, n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise ValueError(f"{label}: unknown car field {name!r}{hint}; fields that can vary: {', '.join(allowed)}")
-        fields = (f"{name}_front", f"{name}_rear") if name in _AXLE_FIELDS else (name,)
+        fields = (f"{name}_front", f"{name}_rear") if name in AXLE_FIELDS else (name,)
         for f in fields:
             if f in seen:
                 raise ValueError(f"{label}: {f} is already varied by {seen[f]}")
@@ -325,7 +325,7 @@ class SoloAutopilot(AutopilotDriver):
         self.repeat = np.asarray(repeat, np.int64)
 
     def reset(self, fleet, stage=None, tracker=None):
-        from . import rng
+        from ..base import rng
 
         super().reset(fleet, stage, tracker=tracker)
         self.pace = rng.uniform(self.seed, 1, self.repeat, 0.85, 1.0)  # as AutopilotDriver: stream 1
@@ -362,7 +362,7 @@ def _make_driver(config: dict, repeat: np.ndarray, seed: int) -> Driver:
 def run_batch(stage, job: dict, progress: Callable[[dict], None] | None = None) -> list[dict]:
     """Run one batch (``job``: variants, base spec, settings) as one fleet run; one table row per
     variant. Pure: the rows depend only on the job's variants and settings."""
-    from .run import run
+    from ..runs.run import run
 
     variants = job["variants"]
     repeats = job["repeats"]
@@ -428,7 +428,7 @@ def _invalid_row(variant: dict, error: str) -> dict:
 
 def _ray_batch(stage, job: dict) -> tuple[list[dict], int]:
     """A Ray task: its own process, its own Taichi runtime (one thread: Ray gives each task a CPU)."""
-    from . import runtime
+    from ..kernels import runtime
 
     runtime.init(threads=1)
     rows = run_batch(stage, job)
@@ -539,7 +539,7 @@ class _Local:
         self.pids = {os.getpid()}
 
     def map(self, jobs: list[dict]) -> Iterator[tuple[dict, list[dict]]]:
-        from . import runtime
+        from ..kernels import runtime
 
         runtime.ensure_init()
         for job in jobs:
@@ -695,7 +695,7 @@ def sweep(stage, base_spec: CarSpec | str = "rally", vary: dict[str, Any] | None
     stderr, or a callable given a dict after every batch. (``_crash_worker``, for tests: (marker
     file, n): the first Ray task's worker kills its own process n times.)
     """
-    from .stage import Stage
+    from ..world.stage import Stage
 
     t_start = time.perf_counter()
     if isinstance(stage, (str, Path)):
@@ -911,7 +911,7 @@ def _driver_facts(driver) -> dict:
 
 def _validate(base: CarSpec, params: dict, fields: dict, dt: float) -> str:
     """'' if the variant is a spec a fleet accepts at dt, else the reason it is refused."""
-    from .fleet import check_stability
+    from ..fleet import check_stability
 
     try:
         spec = base.replace(**expand(params, fields))
@@ -1002,7 +1002,7 @@ def _write_parquet(path: Path, table: list[dict], columns: list[str]) -> None:
 
 def _record(stage, base, result: SweepResult, params, fields, job_base, out: Path, k: int) -> None:
     """Re-run the best k and the worst k variants (repeat 0's pace) with a Rerun recording."""
-    from .run import run
+    from ..runs.run import run
 
     ranking = result.ranking
     best = ranking[:k]
@@ -1022,7 +1022,7 @@ def _record(stage, base, result: SweepResult, params, fields, job_base, out: Pat
     if summary["interrupted"]:
         raise KeyboardInterrupt
     summary["variants"] = {name: v for name, v in picks}
-    from .run import write_json
+    from ..runs.run import write_json
 
     write_json(out / "best_worst.json", summary)
 
@@ -1205,7 +1205,13 @@ class _Bar:
         self.total, self.count = total, already
         if self.callback is None:
             from rich.console import Console
-            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+            from rich.progress import (
+                BarColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
 
             self.progress = Progress(
                 TextColumn("{task.fields[status]}"), TextColumn("[bold]variants {task.fields[count]}/{task.total:g}"),
@@ -1221,7 +1227,7 @@ class _Bar:
         step is about to compile the kernels (run's ``compiling``: said, as `bitshox run` does)."""
         if self.progress is not None:
             frac = min(p["sim_time"] / p["seconds"], 1.0) if p["seconds"] else 0.0
-            from .run import COMPILING
+            from ..runs.run import COMPILING
 
             status = COMPILING if p.get("compiling") else ""
             self.progress.update(self.task, completed=self.count + frac * len(job["variants"]), status=status,
@@ -1292,9 +1298,9 @@ def add_parser(sub, parser_class) -> None:
 
 def cmd_sweep(args) -> int:
     """``bitshox sweep``: bad arguments raise ValueError (the CLI prints one line, exit 2)."""
-    from . import runtime
+    from ..kernels import runtime
+    from ..world.stage import Stage
     from .cli import UsageError, _load_car, make_driver
-    from .stage import Stage
 
     if not args.vary:
         raise UsageError("give at least one --vary FIELD=LOW:HIGH (e.g. --vary spring_front=20000:80000)")

@@ -3,7 +3,7 @@ f64 and rounded once, so each is as accurate as a correctly rounded f32 function
 relative (tests/test_approx.py checks them against NumPy).
 
 Why: Taichi lowers ``ti.atan2`` and ``ti.sin`` to C-library calls, one per lane of a lane group
-(``bitshox_ti.lanes``), each spilling the caller's vector registers; the sim model evaluates the
+(``bitshox_ti.physics.lanes``), each spilling the caller's vector registers; the sim model evaluates the
 Magic Formula three times per wheel and step, two arctangents and a sine each, and those calls
 took a quarter of its lane kernel's time (by ablation). These are branch-free polynomials that
 LLVM inlines and vectorises with the rest. f64 because an f32 polynomial (the Cephes ``atanf``,

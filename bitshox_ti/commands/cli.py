@@ -181,7 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _load_car(ref: str):
-    from .spec import CarSpec, presets
+    from ..model.spec import CarSpec, presets
 
     if ref.endswith(".toml") or Path(ref).exists():
         return CarSpec.from_toml(ref)
@@ -230,7 +230,7 @@ def fleet_specs(cars: int, car_refs: list[str] | None, mix: str | None):
 
 
 def make_driver(text: str, args):
-    from . import drivers
+    from ..runs import drivers
 
     hz = args.control_hz
     if text == "autopilot":
@@ -273,9 +273,9 @@ _RUN_SETUP = ("stage", "cars", "car", "mix", "hz", "driver", "throttle", "brake"
 
 
 def cmd_run(args) -> int:
-    from . import runtime
-    from .run import load_checkpoint, run
-    from .stage import Stage
+    from ..kernels import runtime
+    from ..runs.run import load_checkpoint, run
+    from ..world.stage import Stage
 
     saved = None
     if args.resume:
@@ -304,7 +304,7 @@ def cmd_run(args) -> int:
     track = _parse_track(args.track, args.cars)
     shard = None
     if args.shard is not None:
-        from .shard import Shard
+        from ..runs.shard import Shard
 
         if args.resume or args.checkpoint_every is not None:
             raise UsageError(f"--shard {args.shard}: a shard does not checkpoint or resume "
@@ -361,7 +361,7 @@ class _ProgressBar:
 
     def __call__(self, p: dict) -> None:
         # The first step compiles the kernels: say so, or the bar would sit at 0 s for up to a minute.
-        from .run import COMPILING
+        from ..runs.run import COMPILING
 
         status = COMPILING if p.get("compiling") else ""
         self.progress.update(self.task, completed=p["sim_time"], sim=p["sim_time"], rtf=p["real_time_factor"],
@@ -395,8 +395,8 @@ def _report(result: dict, args) -> None:
 
 
 def cmd_merge_summaries(args) -> int:
-    from .run import write_json
-    from .shard import load_summary, merge_summaries
+    from ..runs.run import write_json
+    from ..runs.summary import load_summary, merge_summaries
 
     _check_output("--output", args.output, ".json")
     merged = merge_summaries([load_summary(p) for p in args.summaries], sources=list(args.summaries))
@@ -410,7 +410,7 @@ def cmd_merge_summaries(args) -> int:
 
 
 def cmd_stages(args) -> int:
-    from .stage import Stage, stages
+    from ..world.stage import Stage, stages
 
     for name in stages():
         st = Stage.load(name)
@@ -420,7 +420,7 @@ def cmd_stages(args) -> int:
 
 
 def cmd_cars(args) -> int:
-    from .spec import CarSpec, presets
+    from ..model.spec import CarSpec, presets
 
     print(f"{'preset':12s} {'model':7s} {'drive':5s} {'mass':>7s} {'wheelbase':>9s} {'0-100 km/h':>10s} {'brake':>6s} "
           f"{'ride Hz f/r':>11s} {'power':>7s} {'torque':>8s}  description")
@@ -451,8 +451,8 @@ def car_figures(s) -> dict:
     nothing else); sim, ``sim_sprint`` (an estimate: see there)."""
     import numpy as np
 
-    from .body import GRAVITY
-    from .fleet import axle_loads
+    from ..fleet import axle_loads
+    from ..physics.body import GRAVITY
 
     ride = tuple(math.sqrt(s.axle("spring", ax) * GRAVITY / load) / (2 * math.pi)
                  for ax, load in zip(("front", "rear"), axle_loads(s)))
@@ -461,7 +461,7 @@ def car_figures(s) -> dict:
     if s.model != "sim":
         out["t100"] = 100 / 3.6 / (sum(s.drive.powered) * s.throttle_force / s.mass)
         return out
-    from .surfaces import MAGIC_FORMULA, Surface
+    from ..model.surfaces import MAGIC_FORMULA, Surface
 
     # A sim car's brakes lock beyond the grip: at most the dry-tarmac peak (D × friction, static loads).
     front, rear = axle_loads(s)
@@ -491,10 +491,10 @@ def sim_sprint(s, speed: float = 100 / 3.6, dt: float = 0.002, limit: float = 60
     than simulated, family_sim 4% faster)."""
     import numpy as np
 
-    from .aero import AIR_DENSITY
-    from .body import GRAVITY
-    from .fleet import axle_loads
-    from .surfaces import MAGIC_FORMULA, ROLLING_RESISTANCE, Surface
+    from ..fleet import axle_loads
+    from ..model.surfaces import MAGIC_FORMULA, ROLLING_RESISTANCE, Surface
+    from ..physics.aero import AIR_DENSITY
+    from ..physics.body import GRAVITY
 
     xs, ys = np.asarray(s.engine_rpm, float) * RPM, np.asarray(s.engine_torque, float)
 
@@ -565,8 +565,9 @@ def cmd_view(args) -> int:
 
 
 def cmd_drive(args) -> int:
-    from . import drive, runtime
-    from .stage import Stage
+    from ..kernels import runtime
+    from ..world.stage import Stage
+    from . import drive
 
     try:
         drive.import_pygame()

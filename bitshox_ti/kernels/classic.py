@@ -9,7 +9,7 @@ Per physics step, in the spec's order:
 One launch runs ``n_steps`` steps; each car's body state stays in local variables meanwhile and
 cars never touch each other's data (no atomics), so results do not depend on the thread count.
 
-The kernel steps lane groups of ``lanes`` cars per loop iteration (:mod:`bitshox_ti.lanes`;
+The kernel steps lane groups of ``lanes`` cars per loop iteration (:mod:`bitshox_ti.physics.lanes`;
 ``step_kernel(lanes)``, 8 by default), so LLVM vectorises the arithmetic across cars; ``lanes=1``
 is the scalar path. It is compiled with LANE_COMPILE (fast math off), so every lane width gives
 the same bits. The stage functions take one car (``c`` an int) or a lane group (``c`` the lanes'
@@ -18,18 +18,11 @@ shares them; a lane group keeps its wheels' state and outputs in local arrays fo
 (``lanes.is_local``).
 """
 
-import contextlib
-import weakref
-
-import numpy as np
 import taichi as ti
-from taichi.types import primitive_types
-from taichi.types.ndarray_type import NdarrayType
 
-from . import layout as L
-from .body import GRAVITY, box_contact, integrate, quat_to_matrix
-from .lanes import (
-    LANE_CHOICES,
+from ..physics import layout as L
+from ..physics.body import GRAVITY, box_contact, integrate, quat_to_matrix
+from ..physics.lanes import (
     any_lane,
     cross,
     div3,
@@ -55,15 +48,21 @@ from .lanes import (
     zero3,
     zeros,
 )
-from .raycast import raycast
-from .suspension import compression, spring_length, spring_speed, suspension_force
-from .tires import brake_force, contact_forward, contact_lateral, lateral_force, throttle_force
-
-F1 = ti.types.ndarray(dtype=ti.f32, ndim=1)
-F2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
-F3 = ti.types.ndarray(dtype=ti.f32, ndim=3)
-I1 = ti.types.ndarray(dtype=ti.i32, ndim=1)
-I2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
+from ..physics.raycast import raycast
+from ..physics.suspension import (
+    compression,
+    spring_length,
+    spring_speed,
+    suspension_force,
+)
+from ..physics.tires import (
+    brake_force,
+    contact_forward,
+    contact_lateral,
+    lateral_force,
+    throttle_force,
+)
+from .launch import F1, F2, F3, I1, I2, kernel_variant
 
 TWO_PI = 6.283185307179586
 
@@ -357,133 +356,10 @@ def _step_kernel(lanes: int, serial: bool):
     return step_kernel
 
 
-# Taichi compile options of both step kernels (docs/benchmarks.md, "Lane groups"). Without
-# Taichi's advanced IR passes, whose cost grows faster than the kernel's size, the lane kernel
-# compiles in seconds instead of minutes and runs as fast (LLVM still optimises it fully); without
-# fast math LLVM may not reorder the floating-point arithmetic, so every lane computes exactly what
-# the scalar path (lanes = 1) computes.
-LANE_COMPILE = {"advanced_optimization": False, "fast_math": False}
-_kernels: dict = {}  # (lanes, serial) → the classic kernel over lane groups of that many cars
-_compile_options: dict = {}  # kernel → the Taichi config it is compiled with (launch)
-
-
 def step_kernel(lanes: int = 8, serial: bool = False):
     """The classic step kernel for lane groups of ``lanes`` cars (one of LANE_CHOICES; 1: the
     scalar path, one car per loop iteration), on all threads or, ``serial``, on the calling one
     (for small fleets: Fleet.step, fleet.CLASSIC_SERIAL_BELOW). Arguments: the fleet's packed
-    buffers, the terrain and (cell, ox, oy, dt, n_steps); launch it with :func:`launch`, which
-    compiles it with LANE_COMPILE. Every variant gives the same bits."""
-    if lanes not in LANE_CHOICES:
-        raise ValueError(f"lanes={lanes!r}: must be one of {', '.join(map(str, LANE_CHOICES))}")
-    key = (lanes, bool(serial))
-    if key not in _kernels:
-        _kernels[key] = kernel = _step_kernel(*key)
-        _compile_options[kernel] = LANE_COMPILE
-    return _kernels[key]
-
-
-@contextlib.contextmanager
-def _compile_config(options: dict):
-    """Taichi's compile config with ``options`` set while compiling one kernel, then restored (Taichi
-    reads it when it compiles; the offline cache keys on it, so a cached kernel matches too)."""
-    cfg = ti.lang.impl.current_cfg()
-    saved = {k: getattr(cfg, k) for k in options}
-    try:
-        for k, v in options.items():
-            setattr(cfg, k, v)
-        yield
-    finally:
-        for k, v in saved.items():
-            setattr(cfg, k, v)
-
-
-_compiled: dict = {}  # kernel → the key of its compiled instance
-_prepared: dict = {}  # kernel → _Prepared, its launch context for the buffers last passed
-
-
-class _Prepared:
-    """A compiled kernel's launch context with its arguments set, kept for the next launch.
-
-    Taichi's Python side rebuilds the launch context and converts every argument on every call
-    (~5 µs per array, ~0.1-0.2 ms a launch here). Fleet.step passes the same buffers each time, so
-    the context is built once; a later launch with the same buffer objects (checked by identity,
-    through weak references: a freed buffer never matches) only sets the scalars again."""
-
-    def __init__(self, prog, t_kernel):
-        self.prog = prog
-        self.ctx = t_kernel.make_launch_context()
-        self.arrays = []  # (argument index, weak reference) of the array arguments
-        self.scalars = []  # (argument index, setter, conversion) of the scalar arguments
-
-    @classmethod
-    def build(cls, kernel, t_kernel, args):
-        """The context for these arguments, or None if one is not what it handles as Taichi
-        would: C-contiguous NumPy buffers of the annotated dtype, plain numbers, no templates."""
-        arguments = kernel._primal.arguments
-        if len(arguments) != len(args):
-            return None
-        self = cls(ti.lang.impl.get_runtime().prog, t_kernel)
-        for i, (a, v) in enumerate(zip(arguments, args)):
-            kind = id(a.annotation)
-            if isinstance(v, bool):
-                return None
-            if isinstance(a.annotation, NdarrayType):
-                dtype = a.annotation.dtype
-                if not (isinstance(v, np.ndarray) and v.flags.c_contiguous and dtype is not None
-                        and v.dtype == np.dtype(ti.lang.util.to_numpy_type(dtype))):
-                    return None
-                self.ctx.set_arg_external_array_with_shape((i,), int(v.ctypes.data), v.nbytes, v.shape, 0)
-                self.arrays.append((i, weakref.ref(v)))
-            elif kind in primitive_types.real_type_ids and isinstance(v, (int, float, np.integer, np.floating)):
-                self.scalars.append((i, self.ctx.set_arg_float, float))
-            elif kind in primitive_types.integer_type_ids and isinstance(v, (int, np.integer)):
-                self.scalars.append((i, self.ctx.set_arg_int, int))
-            else:
-                return None
-        self.compiled = self.prog.compile_kernel(self.prog.config(), self.prog.get_device_caps(), t_kernel)
-        return self
-
-    def matches(self, args) -> bool:
-        return all(ref() is args[i] for i, ref in self.arrays)
-
-    def launch(self, args) -> None:
-        for i, setter, conversion in self.scalars:
-            setter((i,), conversion(args[i]))
-        self.prog.launch_kernel(self.compiled, self.ctx)
-
-
-def is_compiled(kernel) -> bool:
-    """Whether ``kernel`` has been compiled in this process (by a :func:`launch`): its first launch
-    otherwise compiles it, seconds with Taichi's offline cache warm and up to a minute with it empty."""
-    return kernel in _compiled
-
-
-def launch(kernel, *args) -> None:
-    """``kernel(*args)``, minus Taichi's per-call work to find the compiled kernel and set up its
-    arguments.
-
-    Taichi looks the compiled kernel up from the arguments' types on every call (~0.35 ms here,
-    as long as stepping a thousand cars takes): the first call compiles and remembers it, later
-    calls launch it directly, through a launch context kept for the same buffers (_Prepared).
-    The arguments' types never change (float32/int32 buffers of fixed dimensions, scalars), so
-    neither would the lookup. Uses Taichi 1.7's Kernel internals (the version is pinned); falls
-    back to a plain call if they are not there.
-    """
-    primal = getattr(kernel, "_primal", None)
-    key = _compiled.get(kernel)
-    if key is not None:
-        t_kernel = primal.compiled_kernels[key]
-        prepared = _prepared.get(kernel)
-        if prepared is None or not prepared.matches(args):
-            # Both paths below look the compiled kernel up under the current config: the kernel's own.
-            with _compile_config(_compile_options.get(kernel, {})):
-                prepared = _prepared[kernel] = _Prepared.build(kernel, t_kernel, args)
-                if prepared is None:
-                    primal.launch_kernel(t_kernel, *args)
-                    return
-        prepared.launch(args)
-        return
-    with _compile_config(_compile_options.get(kernel, {})):
-        kernel(*args)
-        if primal is not None and hasattr(primal, "ensure_compiled") and hasattr(primal, "launch_kernel"):
-            _compiled[kernel] = primal.ensure_compiled(*args)
+    buffers, the terrain and (cell, ox, oy, dt, n_steps); launch it with :func:`launch.launch`,
+    which compiles it with LANE_COMPILE. Every variant gives the same bits."""
+    return kernel_variant(_step_kernel, lanes, serial)

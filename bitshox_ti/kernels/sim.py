@@ -1,4 +1,4 @@
-"""The sim-model step kernel: the classic loop (step.py) with the spec's "future work" (§5) in
+"""The sim-model step kernel: the classic loop (classic.py) with the spec's "future work" (§5) in
 its stages. Per physics step, for every sim car:
   1. inputs      — steer angle of the front wheels;
   2. suspension  — every wheel's tire shape contact (raycast.tire_contact), spring, damper and
@@ -13,18 +13,17 @@ The classic kernel skips sim cars (flag SIM) and this one steps only them (``sim
 keep each car's state in local variables and never touch another car's data. Like the classic
 kernel, it steps lane groups of ``lanes`` sim cars (consecutive rows of the sim buffers; ``k`` the
 lanes' sim rows, ``c`` their cars), every stage written for one car or a lane group
-(:mod:`bitshox_ti.lanes`), and is compiled without fast math (step.LANE_COMPILE) so that every
+(:mod:`bitshox_ti.physics.lanes`), and is compiled without fast math (launch.LANE_COMPILE) so that every
 lane width gives the same bits.
 """
 
 import taichi as ti
 
-from . import approx
-from . import layout as L
-from .aero import downforce, drag_force, rolling_torque
-from .body import GRAVITY, quat_to_matrix
-from .lanes import (
-    LANE_CHOICES,
+from ..physics import approx
+from ..physics import layout as L
+from ..physics.aero import downforce, drag_force, rolling_torque
+from ..physics.body import GRAVITY, quat_to_matrix
+from ..physics.lanes import (
     any_lane,
     cross,
     div3,
@@ -51,7 +50,7 @@ from .lanes import (
     zero3,
     zeros,
 )
-from .pacejka import (
+from ..physics.pacejka import (
     V_STICK,
     abs_limit,
     added_inertia,
@@ -63,17 +62,19 @@ from .pacejka import (
     slip_speed,
     tire_step,
 )
-from .powertrain import clutch_engagement, curve_torque, effective_throttle, engine_torque, lock_limit, sync_torque
-from .raycast import tire_contact
-from .step import (
-    F1,
-    F2,
-    F3,
-    I1,
-    I2,
-    LANE_COMPILE,
+from ..physics.powertrain import (
+    clutch_engagement,
+    curve_torque,
+    effective_throttle,
+    engine_torque,
+    lock_limit,
+    sync_torque,
+)
+from ..physics.raycast import tire_contact
+from ..physics.suspension import anti_roll_force
+from ..physics.tires import contact_forward, contact_lateral, stop_limit
+from .classic import (
     TWO_PI,
-    _compile_options,
     body_step,
     chassis_contact,
     copy_car,
@@ -85,8 +86,7 @@ from .step import (
     strut,
     wvec3,
 )
-from .suspension import anti_roll_force
-from .tires import contact_forward, contact_lateral, stop_limit
+from .launch import F1, F2, F3, I1, I2, kernel_variant
 
 
 @ti.func
@@ -481,18 +481,9 @@ def _sim_step_kernel(lanes: int, serial: bool):
     return sim_step_kernel
 
 
-_kernels: dict = {}  # (lanes, serial) → the sim kernel
-
-
 def sim_step_kernel(lanes: int = 8, serial: bool = False):
     """The sim model's step kernel for lane groups of ``lanes`` sim cars (one of LANE_CHOICES), on
     all threads or, ``serial``, on the calling one (small fleets: Fleet.step, fleet.SIM_SERIAL_BELOW);
-    every variant gives the same bits. Launch it with step.launch, which compiles it with
-    step.LANE_COMPILE."""
-    if lanes not in LANE_CHOICES:
-        raise ValueError(f"lanes={lanes!r}: must be one of {', '.join(map(str, LANE_CHOICES))}")
-    key = (lanes, bool(serial))
-    if key not in _kernels:
-        _kernels[key] = kernel = _sim_step_kernel(*key)
-        _compile_options[kernel] = LANE_COMPILE
-    return _kernels[key]
+    every variant gives the same bits. Launch it with launch.launch, which compiles it with
+    launch.LANE_COMPILE."""
+    return kernel_variant(_sim_step_kernel, lanes, serial)

@@ -61,8 +61,9 @@ from typing import Any
 
 import numpy as np
 
-from . import layout as L
-from . import quat, runtime
+from ..base import quat
+from ..kernels import runtime
+from ..physics import layout as L
 
 STICK_DEAD_ZONE = 0.15  # of full deflection: worn sticks rest up to ~0.1 off centre
 TRIGGER_DEAD_ZONE = 0.05
@@ -886,11 +887,11 @@ def drive(stage: Any, specs: Sequence[Any], *, source: Any, names: Sequence[str]
     closed, after ``seconds`` (if given) or on KeyboardInterrupt. Returns a summary dict."""
     import rerun as rr
 
-    from .drivers import BroadcastDriver
-    from .files import part_path
-    from .fleet import Fleet
-    from .outcomes import Outcomes
-    from .run import after_control_step
+    from ..base.files import part_path
+    from ..fleet import Fleet
+    from ..runs.drivers import BroadcastDriver
+    from ..runs.outcomes import Outcomes
+    from ..runs.run import after_control_step
 
     if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
         raise ValueError(f"seconds={seconds!r}: must be a positive number of simulated seconds")
@@ -919,7 +920,7 @@ def drive(stage: Any, specs: Sequence[Any], *, source: Any, names: Sequence[str]
     recording = None
     record = Path(record) if record else None
     if record is not None or viewer is not None:
-        from .telemetry import Recording
+        from ..outputs.telemetry import Recording
 
         recording = Recording(part_path(record) if record is not None else None, fleet, stage=stage, track=[0],
                               class_names=names, application_id=APPLICATION_ID,

@@ -101,9 +101,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .files import read_toml
-from .surfaces import Surface, surface_names
-from .terrain import Terrain
+from ..base.files import read_toml
+from ..model.surfaces import Surface, surface_names
+from ..model.terrain import Terrain
 
 SAMPLE_SPACING = 2.0  # [m] route samples
 SPLINE_STEP = 0.25  # [m] dense spline evaluation before resampling (chord error ~1 mm at R = 8 m)
@@ -784,8 +784,9 @@ def _build_terrain(base: Terrain, route: Route, r: dict[str, Any], jumps: list, 
 
 def _stage_folder() -> Path:
     """The bundled stages: bitshox_ti/stages when installed, else the repository's stages/."""
-    installed = Path(__file__).parent / "stages"
-    return installed if installed.is_dir() else Path(__file__).parent.parent / "stages"
+    package = Path(__file__).parent.parent
+    installed = package / "stages"
+    return installed if installed.is_dir() else package.parent / "stages"
 
 
 def stages() -> list[str]:
@@ -875,7 +876,7 @@ class Stage:
     def waves(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """(slot (n,), wave (n,)): car k stands on start slot k mod start_slots, in wave
         k // start_slots. Wave 0 starts at once; a later car waits, parked on its slot, until the
-        car before it on that slot has crossed the start line (see ``bitshox_ti.run``). The
+        car before it on that slot has crossed the start line (see ``bitshox_ti.runs.run``). The
         ``spread`` layout has one wave."""
         k = np.arange(n)
         if self.spawn_layout == "spread":

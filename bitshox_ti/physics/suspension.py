@@ -8,7 +8,7 @@ Two additions the spec leaves open, both documented in the README:
 - a tire pushes but cannot pull: a damper rebounding faster than the spring pushes would pull the
   car into the ground, so the net normal force is clamped at zero (the wheel simply unloads).
 
-n is one car's vec3 or a lane group's (3, W) (:mod:`bitshox_ti.lanes`), the other values alike.
+n is one car's vec3 or a lane group's (3, W) (:mod:`bitshox_ti.physics.lanes`), the other values alike.
 """
 
 import taichi as ti

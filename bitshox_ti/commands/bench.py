@@ -128,7 +128,7 @@ def measure(n: int, threads: int | None, repeats: int, numpy: bool, seed: int = 
     ``threads``); ``numpy`` (classic only) adds the NumPy step's."""
     import bitshox_ti as bs
     from bitshox_ti import reference
-    from bitshox_ti.surfaces import FRICTION
+    from bitshox_ti.model.surfaces import FRICTION
 
     bs.init(threads=threads)
     _fleet(1, seed, model, contact_samples).step(1)  # the terrain and the compiled kernel: not per-car memory
@@ -228,7 +228,7 @@ def cold_start() -> dict:
 
 def recording_cost(cars: int = 1000, seconds: float = 30.0, repeats: int = 3) -> dict:
     """Wall time of ``bitshox run`` with and without a recording at the CLI's defaults."""
-    cmd = [sys.executable, "-m", "bitshox_ti.cli", "run", "gravel_forest", "--cars", str(cars),
+    cmd = [sys.executable, "-m", "bitshox_ti.commands.cli", "run", "gravel_forest", "--cars", str(cars),
            "--seconds", str(seconds), "--quiet"]
     plain, recorded = [], []
     with tempfile.TemporaryDirectory(prefix="bitshox-bench-rec-") as tmp:
@@ -262,7 +262,7 @@ def machine() -> dict:
 
 def _worker(n: int, threads: int | None, repeats: int, numpy: bool, car_steps: float, model: str,
             contact_samples: int | None = None) -> dict:
-    cmd = [sys.executable, "-m", "bitshox_ti.bench", "--worker", "--sizes", str(n), "--repeats", str(repeats),
+    cmd = [sys.executable, "-m", "bitshox_ti.commands.bench", "--worker", "--sizes", str(n), "--repeats", str(repeats),
            "--threads", str(threads or 0), "--car-steps", str(car_steps), "--model", model] + (
                ["--numpy"] if numpy else []) + (["--contact-samples", str(contact_samples)]
                                                 if contact_samples is not None else [])

@@ -44,7 +44,7 @@ FULL_SLIP = 1.0  # combined slip at which a tire fully slides (sliding_curve)
 
 @ti.func
 def magic_formula(x, b, c, d, e):
-    """y = D·sin(C·atan(B·x − E·(B·x − atan(B·x)))), Pacejka 2012 eq. 4.49 (bitshox_ti.approx's
+    """y = D·sin(C·atan(B·x − E·(B·x − atan(B·x)))), Pacejka 2012 eq. 4.49 (bitshox_ti.physics.approx's
     inline arctangent and sine)."""
     bx = b * x
     return d * approx.sin(c * approx.atan(bx - e * (bx - approx.atan(bx))))

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from .files import read_toml
+from ..base.files import read_toml
 
 
 class DriveType(str, enum.Enum):
@@ -70,7 +70,7 @@ class DiffType(str, enum.Enum):
 
 
 # Per-axle fields: each exists as <name>_front and <name>_rear.
-_AXLE_FIELDS = (
+AXLE_FIELDS = (
     "rest_length",
     "travel",
     "strut_angle_deg",
@@ -211,7 +211,7 @@ class CarSpec:
             object.__setattr__(self, "contact_samples", int(v))
         if self.abs is not None and not isinstance(self.abs, bool):
             _fail("abs", self.abs, "true or false")
-        for name in _numeric_fields():
+        for name in numeric_fields():
             v = getattr(self, name)
             if v is None and name in _MAYBE_UNSET:
                 continue
@@ -237,7 +237,7 @@ class CarSpec:
                 _fail(name, getattr(self, name), "a string of Unicode characters (no lone surrogates)")
         if not _HEX.fullmatch(self.color):
             _fail("color", self.color, "a hex colour '#rrggbb'")
-        for name in _numeric_fields():
+        for name in numeric_fields():
             v = getattr(self, name)
             if v is None and name in _MAYBE_UNSET:
                 continue
@@ -391,14 +391,14 @@ class CarSpec:
         names = presets()
         if name not in names:
             raise ValueError(f"preset={name!r}: unknown; available presets: {', '.join(names)}")
-        with resources.files("bitshox_ti").joinpath(f"presets/{name}.toml").open("rb") as fh:
+        with resources.files(__package__).joinpath(f"presets/{name}.toml").open("rb") as fh:
             data = tomllib.load(fh)
         return cls.from_dict(data, source=f"preset {name!r}")
 
 
 def presets() -> list[str]:
     """Names of the bundled car presets."""
-    folder = resources.files("bitshox_ti").joinpath("presets")
+    folder = resources.files(__package__).joinpath("presets")
     return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
@@ -424,7 +424,7 @@ _NON_NUMERIC = {"name", "description", "color", "drive", "inertia", "model", "ab
 _MAYBE_UNSET = {"throttle_force"} | set(SIM_FIELDS)
 
 
-def _numeric_fields() -> list[str]:
+def numeric_fields() -> list[str]:
     return [f.name for f in dataclasses.fields(CarSpec) if f.name not in _NON_NUMERIC]
 
 

@@ -19,11 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import quat, rng
-from .files import open_data_file, read_npz, write_atomic
-from .fleet import Fleet, FleetState
-from .stage import RouteTracker
-from .surfaces import FRICTION, MAGIC_FORMULA, magic_formula_peak
+from ..base import quat, rng
+from ..base.files import open_data_file, read_npz, write_atomic
+from ..fleet import Fleet, FleetState
+from ..model.surfaces import FRICTION, MAGIC_FORMULA, magic_formula_peak
+from ..world.stage import RouteTracker
 
 DEFAULT_CONTROL_HZ = 50.0
 TC_SLIP_LOW, TC_SLIP_HIGH = 0.8, 1.2  # traction control: full throttle up to 0.8 × the peak slip, none from 1.2 ×
@@ -54,7 +54,7 @@ class Driver:
 
     def for_cars(self, cars: range, field: int) -> "Driver":
         """This driver for the block ``cars`` (global indices) of a field of ``field`` cars (a
-        shard, ``bitshox_ti.shard``): a copy that drives those cars as it would in the whole run.
+        shard, ``bitshox_ti.runs.shard``): a copy that drives those cars as it would in the whole run.
         Drivers that treat every car alike return a plain copy; per-car data is sliced."""
         return copy.copy(self)
 

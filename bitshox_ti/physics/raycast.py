@@ -1,18 +1,29 @@
 """Device-side terrain queries (Taichi ``ti.func``, f32): height lookup and exact ray casting.
 
-The arrays are those of :class:`bitshox_ti.terrain.Terrain` (``heights`` f32 (nx, ny) [m],
+The arrays are those of :class:`bitshox_ti.model.terrain.Terrain` (``heights`` f32 (nx, ny) [m],
 ``surfaces`` i32 (nx, ny)), passed through from a kernel's ndarray arguments; ``cell`` [m] and
 the grid origin ``ox``, ``oy`` [m] are scalars. ``terrain_height`` and ``raycast`` take one car's
-values or a lane group's (:mod:`bitshox_ti.lanes`: W-vectors, (3, W) vectors), the same code.
+values or a lane group's (:mod:`bitshox_ti.physics.lanes`: W-vectors, (3, W) vectors), the same code.
 Grid, triangulation, cell-surface and edge conventions (``EDGE_SLACK`` included) are the ones
-documented in :mod:`bitshox_ti.terrain`.
+documented in :mod:`bitshox_ti.model.terrain`.
 """
 
 # No `from __future__ import annotations`: Taichi reads the ti.template() annotations as objects.
 import taichi as ti
 
-from .lanes import any_lane, div3, gather, lane_max, normalized, row, scale, select_v, vec3, zero3
-from .terrain import EDGE_SLACK
+from ..model.terrain import EDGE_SLACK
+from .lanes import (
+    any_lane,
+    div3,
+    gather,
+    lane_max,
+    normalized,
+    row,
+    scale,
+    select_v,
+    vec3,
+    zero3,
+)
 
 # Below this speed [cells per metre of ray] a ray is treated as not moving along that axis, which
 # keeps the crossing times finite (no divisions by zero or denormals under fast math).
@@ -20,7 +31,7 @@ _STILL = 1e-12
 
 
 @ti.func
-def _cell_index(g, n):
+def cell_index(g, n):
     """Cell index along one axis for grid coordinate g on an axis of n points, clamped to [0, n−2]."""
     return ti.min(ti.cast(ti.floor(ti.max(g, 0.0)), ti.i32), n - 2)
 
@@ -38,7 +49,7 @@ def _plane(heights: ti.template(), i, j, lower):
 
 
 @ti.func
-def _normal(a, b, cell):
+def plane_normal(a, b, cell):
     """Upward unit normal of the plane h = h00 + a·u + b·v (u, v in cells of size `cell` [m]):
     (−a, −b, cell)/|(−a, −b, cell)|."""
     x = -a
@@ -53,7 +64,7 @@ def terrain_plane(heights: ti.template(), cell, ox, oy, x, y):
     """Height at (x, y) [m] on the triangulated grid and its triangle's slopes.
 
     Returns (inside: i32, h: f32 [m], a, b [m per cell]: the plane h00 + a·u + b·v of
-    ``_plane``, whose normal is ``_normal(a, b, cell)``); h = 0 outside.
+    ``_plane``, whose normal is ``plane_normal(a, b, cell)``); h = 0 outside.
     """
     nx = heights.shape[0]
     ny = heights.shape[1]
@@ -63,8 +74,8 @@ def terrain_plane(heights: ti.template(), cell, ox, oy, x, y):
     # Outside (or NaN) points are evaluated at the origin so the reads stay in bounds, then masked.
     gx = ti.select(inside, gx, 0.0)
     gy = ti.select(inside, gy, 0.0)
-    i = _cell_index(gx, nx)
-    j = _cell_index(gy, ny)
+    i = cell_index(gx, nx)
+    j = cell_index(gy, ny)
     u = gx - i
     v = gy - j
     h00, a, b = _plane(heights, i, j, u >= v)
@@ -78,7 +89,7 @@ def terrain_height(heights: ti.template(), cell, ox, oy, x, y):
     Returns (inside: i32, h: f32 [m], n: vec3 upward unit normal); h = 0 and n = 0 outside.
     """
     inside, h, a, b = terrain_plane(heights, cell, ox, oy, x, y)
-    n = _normal(a, b, cell)
+    n = plane_normal(a, b, cell)
     f = ti.cast(inside, ti.f32)
     return inside, h, vec3(row(n, 0) * f, row(n, 1) * f, row(n, 2) * f)
 
@@ -114,8 +125,8 @@ def _walk_segment(gx0, gy0, dgx, dgy, move_x, move_y, inv_x, inv_y, line_x, line
     t_y = ti.select(move_y, (line_y - gy0) * inv_y, far)
     t_b = ti.min(ti.min(t_x, t_y), t_end)
     t_m = 0.5 * (t_a + t_b)
-    i = _cell_index(gx0 + t_m * dgx, nx)
-    j = _cell_index(gy0 + t_m * dgy, ny)
+    i = cell_index(gx0 + t_m * dgx, nx)
+    j = cell_index(gy0 + t_m * dgy, ny)
     u0 = gx0 - i
     v0 = gy0 - j
     dw = dgx - dgy
@@ -198,7 +209,7 @@ def raycast(heights: ti.template(), surfaces: ti.template(), cell, ox, oy, o, d,
         line_y += ti.select(t_y <= t_b, step_y, 0)
         t_a = t_b
     f = ti.cast(hit, ti.f32)
-    n = _normal(a_hit, b_hit, cell)
+    n = plane_normal(a_hit, b_hit, cell)
     normal = vec3(ti.select(hit != 0, row(n, 0), 0.0), ti.select(hit != 0, row(n, 1), 0.0),
                   ti.select(hit != 0, row(n, 2), 0.0))
     point = vec3((o_x + t_hit * d_x) * f, (o_y + t_hit * d_y) * f, (o_z + t_hit * d_z) * f)

@@ -1,0 +1,1 @@
+"""The `bitshox` command and its subcommands: cli, sweep, drive, bench."""

@@ -1,0 +1,1 @@
+"""What a run leaves for review: telemetry (Rerun recordings)."""

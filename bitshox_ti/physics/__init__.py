@@ -1,0 +1,1 @@
+"""The force laws and geometry as pure Taichi functions, each named like the spec's symbols with its equation and source: suspension, tires, pacejka, powertrain, aero, body, raycast; lanes (lane-group vectors), layout (the packed buffers' columns), approx (branch-free trigonometry)."""
