@@ -31,14 +31,14 @@ API = {
     "init": "kernels.runtime", "runtime": None,
     "CarSpec": "model.spec", "CarModel": "model.spec", "DiffType": "model.spec", "DriveType": "model.spec",
     "presets": "model.spec", "Surface": "model.surfaces", "Terrain": "model.terrain",
-    "Fleet": "fleet", "FleetState": "fleet", "DEFAULT_DT": "fleet",
-    "Stage": "world.stage", "Route": "world.stage", "stages": "world.stage",
+    "Fleet": "fleet", "FleetState": "state", "FleetView": "state", "DEFAULT_DT": "fleet",
+    "Stage": "world.stage", "Route": "world.route", "stages": "world.stage",
     "AutopilotDriver": "runs.drivers", "BroadcastDriver": "runs.drivers", "ConstantDriver": "runs.drivers",
     "ReplayDriver": "runs.drivers", "ScriptDriver": "runs.drivers",
     "sweep": "commands.sweep", "SweepResult": "commands.sweep",
 }
 __all__ = list(API)
-LAYERS = ("base", "model", "physics", "kernels", "fleet", "reference", "world", "outputs", "runs", "commands")
+LAYERS = ("base", "model", "physics", "kernels", "fleet", "state", "reference", "world", "outputs", "runs", "commands")
 
 
 def __getattr__(name: str):

@@ -1,11 +1,11 @@
 """A fleet of cars on one terrain: parameters, state and controls as struct-of-arrays buffers
-(see ``layout``), stepped by one Taichi kernel (see ``step``)."""
+(columns in ``bitshox_ti.physics.layout``), stepped by the Taichi kernels of ``bitshox_ti.kernels``
+(the classic model's and the sim model's)."""
 
 from __future__ import annotations
 
 import json
 import math
-import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -14,13 +14,14 @@ import numpy as np
 from .base import quat
 from .base.files import read_npz, write_atomic
 from .kernels import runtime
-from .model.spec import MAX_GEARS, CarModel, CarSpec, DiffType
+from .kernels.packing import pack_params, pack_sim_params
+from .model.spec import MAX_GEARS, CarModel, CarSpec
 from .model.surfaces import FRICTION, tire_table
 from .model.terrain import Terrain
 from .physics import layout as L
-from .physics.aero import AIR_DENSITY
-from .physics.body import CONTACT_OMEGA, CONTACT_ZETA, GRAVITY
+from .physics.figures import check_stability, static_compression
 from .physics.lanes import LANE_CHOICES
+from .state import FleetState, FleetView
 
 DEFAULT_DT = 1.0 / 200.0  # [s] physics step: 5 ms, stable for every preset (README, "Physics step")
 DEFAULT_LANES = 8  # the kernels' lane group (bitshox_ti.physics.lanes; the fastest here, docs/benchmarks.md)
@@ -32,141 +33,6 @@ DEFAULT_LANES = 8  # the kernels' lane group (bitshox_ti.physics.lanes; the fast
 # sim kernel's one per sim car.
 CLASSIC_SERIAL_BELOW = 500
 SIM_SERIAL_BELOW = 600
-BUMP_OMEGA = 40.0  # [rad/s] bump-stop rate: k_bump = (mass/4)·BUMP_OMEGA²
-_WHEEL_X = (1.0, 1.0, -1.0, -1.0)  # front/rear sign of each wheel, order FL, FR, RL, RR
-_WHEEL_Y = (1.0, -1.0, 1.0, -1.0)  # left/right sign
-
-
-class _Field:
-    """A FleetState field: computed from the snapshot's buffers on first access, then kept."""
-
-    def __init__(self, doc: str, make):
-        self.__doc__, self.make = doc, make
-
-    def __set_name__(self, owner, name):
-        self.name = name
-
-    def __get__(self, state, owner=None):
-        if state is None:
-            return self
-        cache = state._cache
-        if self.name not in cache:
-            cache[self.name] = self.make(state._body, state._wheel_o, state._wheel_s, state._flags)
-        return cache[self.name]
-
-
-def _body3(col):
-    return lambda b, wo, ws, f: b[:, col:col + 3].astype(np.float64)
-
-
-def _wheel3(col):
-    return lambda b, wo, ws, f: wo[:, :, col:col + 3].astype(np.float64)
-
-
-def _wheel(col, dtype=np.float64):
-    return lambda b, wo, ws, f: wo[:, :, col].astype(dtype)
-
-
-def _flag(bit):
-    return lambda b, wo, ws, f: (f & bit) != 0
-
-
-class _SimField(_Field):
-    """A FleetState field of the sim model: (N, ...) with the sim cars' values in their rows and
-    ``fill`` (NaN or 0) in the classic cars'."""
-
-    def __init__(self, doc: str, make, fill=np.nan, dtype=np.float64):
-        super().__init__(doc, make)
-        self.fill, self.dtype = fill, dtype
-
-    def __get__(self, state, owner=None):
-        if state is None:
-            return self
-        cache = state._cache
-        if self.name not in cache:
-            idx, sim_o, simw_o, sim_s = state._sim
-            values = self.make(sim_o, simw_o, sim_s)
-            out = np.full((len(state._flags),) + values.shape[1:], self.fill, self.dtype)
-            out[idx] = values
-            cache[self.name] = out
-        return cache[self.name]
-
-
-class FleetState:
-    """A snapshot of the fleet (copies). N cars; wheel order FL, FR, RL, RR; world axes.
-
-    The fleet's buffers are copied when the snapshot is taken; each field below is converted
-    (float64 arrays) the first time it is read, so a reader pays only for what it uses.
-    """
-
-    __slots__ = ("time", "_body", "_wheel_o", "_wheel_s", "_flags", "_sim", "_cache")
-
-    position = _Field("(N, 3) [m] centre of mass", _body3(L.POS))
-    orientation = _Field("(N, 4) quaternion (x, y, z, w), body → world",
-                         lambda b, wo, ws, f: b[:, L.QUAT:L.QUAT + 4].astype(np.float64))
-    velocity = _Field("(N, 3) [m/s] of the centre of mass", _body3(L.VEL))
-    angular_velocity = _Field("(N, 3) [rad/s]", _body3(L.OMEGA))
-    wheel_contact = _Field("(N, 4) bool", lambda b, wo, ws, f: wo[:, :, L.CONTACT] > 0.5)
-    wheel_compression = _Field("(N, 4) [m] spring compression C (spec §4.2)", _wheel(L.COMPRESSION))
-    suspension_force = _Field("(N, 4, 3) [N] at the strut base", _wheel3(L.F_SUSPENSION))
-    lateral_force = _Field("(N, 4, 3) [N] at the wheel centre", _wheel3(L.F_LATERAL))
-    throttle_force = _Field("(N, 4, 3) [N] at the wheel centre", _wheel3(L.F_THROTTLE))
-    brake_force = _Field("(N, 4, 3) [N] at the wheel centre", _wheel3(L.F_BRAKE))
-    wheel_center = _Field("(N, 4, 3) [m] the spring's end (spec §2.2.2)", _wheel3(L.CENTER))
-    wheel_spin = _Field("(N, 4) [rad] spin angle in [0, 2π)",
-                        lambda b, wo, ws, f: ws[:, :, L.SPIN].astype(np.float64))
-    wheel_spin_rate = _Field("(N, 4) [rad/s]", lambda b, wo, ws, f: ws[:, :, L.SPIN_RATE].astype(np.float64))
-    wheel_steer = _Field("(N, 4) [rad] road-wheel steer angle", _wheel(L.STEER_ANGLE))
-    contact_point = _Field("(N, 4, 3) [m] (zeros in the air)", _wheel3(L.CONTACT_POINT))
-    contact_normal = _Field("(N, 4, 3) unit ground normal (zeros in the air)", _wheel3(L.NORMAL))
-    wheel_surface = _Field("(N, 4) int surface id (−1 in the air)", _wheel(L.SURFACE, np.int32))
-    rolled = _Field("(N,) bool: upside down (body up axis points below the horizon)", _flag(L.ROLLED))
-    off_terrain = _Field("(N,) bool: left the grid; frozen since", _flag(L.OFF_TERRAIN))
-    parked = _Field("(N,) bool: waiting, not simulated, until placed again (Fleet.park)", _flag(L.PARKED))
-    longitudinal_force = _Field("(N, 4, 3) [N] at the wheel centre: throttle + brake (classic), the tire's "
-                                "longitudinal force (sim)",
-                                lambda b, wo, ws, f: (wo[:, :, L.F_THROTTLE:L.F_THROTTLE + 3]
-                                                      + wo[:, :, L.F_BRAKE:L.F_BRAKE + 3]).astype(np.float64))
-    sim = _Field("(N,) bool: a sim-model car (the fields below hold values for these cars only)", _flag(L.SIM))
-    engine_rpm = _SimField("(N,) [rpm] engine speed (sim; NaN for classic cars)",
-                           lambda so, swo, ss: so[:, L.RPM].astype(np.float64))
-    gear = _SimField("(N,) int engaged gear: −1 reverse, 0 neutral or shifting, 1..n (sim; 0 for classic cars)",
-                     lambda so, swo, ss: so[:, L.GEAR_O].astype(np.int32), fill=0, dtype=np.int32)
-    clutch = _SimField("(N,) clutch engagement in [0, 1] (sim; NaN for classic cars)",
-                       lambda so, swo, ss: so[:, L.CLUTCH].astype(np.float64))
-    engine_torque = _SimField("(N,) [N·m] (sim; NaN for classic cars)",
-                              lambda so, swo, ss: so[:, L.ENGINE_TORQUE].astype(np.float64))
-    slip_ratio = _SimField("(N, 4) κ = (ω·r − v_x)/max(|v_x|, V_LOW) (sim; NaN for classic cars)",
-                           lambda so, swo, ss: swo[:, :, L.SLIP_RATIO].astype(np.float64))
-    slip_angle = _SimField("(N, 4) [rad] α = atan(v_y/max(|v_x|, V_LOW)) (sim; NaN for classic cars)",
-                           lambda so, swo, ss: swo[:, :, L.SLIP_ANGLE].astype(np.float64))
-    tire_force_long = _SimField("(N, 4) [N] tire force along the rolling direction (sim; NaN for classic cars)",
-                                lambda so, swo, ss: swo[:, :, L.F_LONG].astype(np.float64))
-    tire_force_lat = _SimField("(N, 4) [N] tire force to the wheel's left (sim; NaN for classic cars)",
-                               lambda so, swo, ss: swo[:, :, L.F_LAT].astype(np.float64))
-    drive_torque = _SimField("(N, 4) [N·m] from the driveline (sim; NaN for classic cars)",
-                             lambda so, swo, ss: swo[:, :, L.DRIVE_TORQUE].astype(np.float64))
-    diverged = _Field("(N,) bool: its state blew up (NaN/inf, speed ≥ 150 m/s or spin ≥ 100 rad/s); frozen at "
-                      "its last good state, the rest of the fleet unaffected", _flag(L.DIVERGED))
-
-    def __init__(self, time: float, body: np.ndarray, wheel_o: np.ndarray, wheel_s: np.ndarray, flags: np.ndarray,
-                 sim: tuple | None = None):
-        """time [s]; copies of the fleet's buffers (see ``layout``), which the snapshot owns; sim:
-        (sim_idx, sim_o, simw_o, sim_s) copies, None for a fleet without sim cars."""
-        if sim is None:
-            sim = (np.zeros(0, np.int32), np.zeros((0, L.SIM_O), np.float32), np.zeros((0, 4, L.SIMW_O), np.float32),
-                   np.zeros((0, L.SIM_S), np.float32))
-        for name, value in (("time", time), ("_body", body), ("_wheel_o", wheel_o), ("_wheel_s", wheel_s),
-                            ("_flags", flags), ("_sim", sim), ("_cache", {})):
-            object.__setattr__(self, name, value)
-
-    def __setattr__(self, name, value):
-        raise AttributeError(f"FleetState is read-only: cannot set {name!r}")
-
-    @classmethod
-    def field_names(cls) -> list[str]:
-        """The names of the snapshot's fields, time first."""
-        return ["time"] + [k for k, v in vars(cls).items() if isinstance(v, _Field)]
 
 
 class Fleet:
@@ -481,6 +347,12 @@ class Fleet:
 
     # -- reading ------------------------------------------------------------------------------
 
+    @property
+    def view(self) -> FleetView:
+        """The fleet's buffers as they are now, by name (read-only float32 views, no copies); valid
+        until the next step or placement. For a snapshot that stays, :meth:`state`."""
+        return FleetView(self)
+
     def state(self) -> FleetState:
         """A snapshot (copies) of the fleet after the last step."""
         sim = (self.sim_idx.copy(), self.sim_o.copy(), self.simw_o.copy(), self.sim_s.copy()) if len(self.sim_idx) else None
@@ -494,175 +366,6 @@ MAX_STEPS_PER_CALL = 2**31 - 1  # the kernel's step counter is an int32
 def _savez(path: Path, arrays: dict[str, np.ndarray]) -> None:
     with path.open("wb") as fh:
         np.savez_compressed(fh, **arrays)
-
-
-def _distinct(specs: Sequence[CarSpec]) -> tuple[list[CarSpec], np.ndarray]:
-    """The distinct spec objects of a fleet and each car's index into them (fleets share a few)."""
-    first: dict[int, int] = {}
-    index = np.fromiter((first.setdefault(id(s), len(first)) for s in specs), np.int64, len(specs))
-    distinct = [None] * len(first)
-    for s in specs:
-        distinct[first[id(s)]] = s
-    return distinct, index
-
-
-def pack_params(specs: Sequence[CarSpec]) -> tuple[np.ndarray, np.ndarray]:
-    """The static buffers car_p (N, CAR_P) and wheel_p (N, 4, WHEEL_P) of a list of specs."""
-    specs, index = _distinct(specs)
-    n = len(specs)
-    car_p = np.zeros((n, L.CAR_P), np.float64)
-    wheel_p = np.zeros((n, 4, L.WHEEL_P), np.float64)
-    for i, s in enumerate(specs):
-        inertia = np.array(s.principal_inertia)
-        car_p[i, L.MASS] = s.mass
-        car_p[i, L.INV_MASS] = 1.0 / s.mass
-        car_p[i, L.INERTIA:L.INERTIA + 3] = inertia
-        car_p[i, L.INV_INERTIA:L.INV_INERTIA + 3] = 1.0 / inertia
-        car_p[i, L.BOX_HALF:L.BOX_HALF + 3] = (s.body_length / 2, s.body_width / 2, s.body_height / 2)
-        car_p[i, L.BOX_CENTER:L.BOX_CENTER + 3] = (-s.com_offset, 0.0, s.body_height / 2 - s.com_height)
-        car_p[i, L.MAX_STEER] = math.radians(s.max_steer_deg)
-        k = s.mass * CONTACT_OMEGA**2 / 4
-        car_p[i, L.CONTACT_K] = k
-        car_p[i, L.CONTACT_C] = 2 * CONTACT_ZETA * math.sqrt(k * s.mass / 4)
-        powered = s.drive.powered
-        for w in range(4):
-            axle = "front" if w < 2 else "rear"
-            a = lambda f: s.axle(f, axle)  # noqa: E731
-            track = s.track_front if w < 2 else s.track_rear
-            angle = math.radians(a("strut_angle_deg"))
-            wp = wheel_p[i, w]
-            wp[L.MOUNT:L.MOUNT + 3] = (_WHEEL_X[w] * s.wheelbase / 2 - s.com_offset, _WHEEL_Y[w] * track / 2,
-                                       s.mount_height - s.com_height)
-            wp[L.AXIS:L.AXIS + 3] = (0.0, _WHEEL_Y[w] * math.sin(angle), -math.cos(angle))
-            wp[L.REST] = a("rest_length")
-            wp[L.TRAVEL] = a("travel")
-            wp[L.SPRING] = a("spring")
-            wp[L.DAMPER] = a("damper")
-            wp[L.RADIUS] = a("tire_radius")
-            wp[L.WIDTH] = a("tire_width")
-            wp[L.FRICTION] = a("friction")
-            wp[L.POWERED] = float(powered[w])
-            wp[L.STEERED] = 1.0 if w < 2 else 0.0
-            wp[L.THROTTLE_K] = s.throttle_force or 0.0  # None for sim cars (the engine drives them)
-            wp[L.BRAKE_MAX] = s.brake_force
-            wp[L.BUMP_K] = s.mass / 4 * BUMP_OMEGA**2
-    return car_p.astype(np.float32)[index], wheel_p.astype(np.float32)[index]
-
-
-_DIFF_CODE = {DiffType.OPEN: 0, DiffType.LOCKED: 1, DiffType.LSD: 2}  # powertrain.DIFF_*
-_RPM = 2 * math.pi / 60  # rad/s per rpm
-
-
-def pack_sim_params(specs: Sequence[CarSpec]) -> tuple[np.ndarray, np.ndarray]:
-    """The sim model's static buffers sim_p (M, SIM_P) and simw_p (M, 4, SIMW_P) of sim specs."""
-    specs, index = _distinct(specs)
-    sim_p = np.zeros((len(specs), L.SIM_P), np.float64)
-    simw_p = np.zeros((len(specs), 4, L.SIMW_P), np.float64)
-    for i, s in enumerate(specs):
-        p = sim_p[i]
-        n = len(s.engine_rpm)
-        p[L.CURVE_N] = n
-        p[L.CURVE_SPEED:L.CURVE_SPEED + n] = np.array(s.engine_rpm) * _RPM
-        p[L.CURVE_TORQUE:L.CURVE_TORQUE + n] = s.engine_torque
-        for col, rpm in ((L.IDLE, s.idle_rpm), (L.REDLINE, s.redline_rpm), (L.LAUNCH, s.launch_rpm),
-                         (L.SHIFT_UP, s.shift_up_rpm), (L.SHIFT_DOWN, s.shift_down_rpm)):
-            p[col] = rpm * _RPM
-        p[L.ENGINE_INERTIA] = s.engine_inertia
-        p[L.ENGINE_BRAKE] = s.engine_brake_torque
-        p[L.CLUTCH_MAX] = s.clutch_torque
-        p[L.N_GEARS] = len(s.gear_ratios)
-        p[L.GEAR_RATIOS:L.GEAR_RATIOS + len(s.gear_ratios)] = s.gear_ratios
-        p[L.REVERSE] = s.reverse_ratio
-        p[L.FINAL_DRIVE] = s.final_drive
-        p[L.SHIFT_TIME] = s.shift_time
-        p[L.EFFICIENCY] = s.drivetrain_efficiency
-        front, rear = s.drive.powered[0], s.drive.powered[2]
-        for col, name, driven in ((L.DIFF_FRONT, "front", front), (L.DIFF_REAR, "rear", rear),
-                                  (L.DIFF_CENTRE, "centre", front and rear)):
-            bias = getattr(s, f"diff_{name}_bias")
-            if driven:  # an undriven axle has no differential to lock
-                p[col:col + 3] = (_DIFF_CODE[getattr(s, f"diff_{name}")], getattr(s, f"diff_{name}_preload"),
-                                  (bias - 1) / (bias + 1))
-        p[L.ANTI_ROLL:L.ANTI_ROLL + 2] = (s.anti_roll_front, s.anti_roll_rear)
-        p[L.DRAG] = 0.5 * AIR_DENSITY * s.drag_area
-        p[L.DOWNFORCE] = 0.5 * AIR_DENSITY * s.downforce_area
-        p[L.DOWNFORCE_FRONT] = s.downforce_front
-        p[L.ABS] = float(s.abs)
-        p[L.CONTACT_SAMPLES] = s.contact_samples
-        p[L.LOAD_SENSITIVITY] = s.tire_load_sensitivity
-        split = s.centre_split if (front and rear) else (1.0 if front else 0.0)
-        loads = axle_loads(s)
-        for w in range(4):
-            axle = "front" if w < 2 else "rear"
-            wp = simw_p[i, w]
-            wp[L.WHEEL_INERTIA] = s.axle("wheel_inertia", axle)
-            bias = s.brake_bias_front if w < 2 else 1.0 - s.brake_bias_front
-            wp[L.BRAKE_TORQUE] = 2.0 * bias * s.brake_force * s.axle("tire_radius", axle)
-            wp[L.HANDBRAKE_TORQUE] = s.handbrake_torque if w >= 2 else 0.0
-            wp[L.NOMINAL_LOAD] = loads[w // 2]
-            wp[L.DRIVE_SHARE] = 0.5 * (split if w < 2 else 1.0 - split)
-    return sim_p.astype(np.float32)[index], simw_p.astype(np.float32)[index]
-
-
-STABILITY_BOUND = 4.0
-STABILITY_WARN = 1.0
-
-
-def stability_number(spec: CarSpec, dt: float) -> tuple[float, str]:
-    """The largest (ω·Δt)² + 2·γ·Δt over the car's suspension corners, and which axle.
-
-    Semi-implicit Euler on a corner's m·ẍ = −k·x − c·ẋ (ω² = k/m, γ = c/m, m the corner's static
-    load / g) is stable iff (ω·Δt)² + 2·γ·Δt < 4 (trace/determinant of its step matrix). The
-    stiffest state is bottomed out, spring and bump stop together (and, in roll, a sim car's
-    anti-roll bar: 2·k_arb more at each wheel)."""
-    worst, where = 0.0, ""
-    for axle, load in zip(("front", "rear"), axle_loads(spec)):
-        m = load / GRAVITY
-        k = spec.axle("spring", axle) + spec.mass / 4 * BUMP_OMEGA**2 + 2 * (spec.axle("anti_roll", axle) or 0.0)
-        number = k / m * dt * dt + 2 * spec.axle("damper", axle) / m * dt
-        if number > worst:
-            worst, where = number, axle
-    return worst, where
-
-
-def check_stability(specs: Sequence[CarSpec], dt: float) -> None:
-    """Refuse specs whose suspension the integrator cannot keep stable at dt (ValueError with the
-    number and the bound); warn when one is within a factor 4 of the bound."""
-    seen = set()
-    for i, spec in enumerate(specs):
-        if id(spec) in seen:
-            continue
-        seen.add(id(spec))
-        number, axle = stability_number(spec, dt)
-        what = (f"car {i} ({spec.name}): the {axle} suspension (spring_{axle}={spec.axle('spring', axle):g} N/m, "
-                f"damper_{axle}={spec.axle('damper', axle):g} N·s/m) at dt={dt:g} s has stability number "
-                f"(ω·dt)² + 2·γ·dt = {number:.3g}")
-        if number >= STABILITY_BOUND:
-            raise ValueError(f"{what}; the integrator is stable only below {STABILITY_BOUND:g}: "
-                             f"soften the spring or damper, or use a smaller dt")
-        if number > STABILITY_WARN:
-            warnings.warn(f"{what}, within a factor {STABILITY_BOUND / number:.2g} of the stability bound "
-                          f"{STABILITY_BOUND:g}", RuntimeWarning, stacklevel=3)
-
-
-def axle_loads(spec: CarSpec) -> tuple[float, float]:
-    """[N] static load on one front and one rear wheel on level ground: m·g·(b/L)/2, m·g·(a/L)/2,
-    a, b the distances from the centre of mass to the front and rear axles."""
-    a = spec.wheelbase / 2 - spec.com_offset
-    b = spec.wheelbase / 2 + spec.com_offset
-    w = spec.mass * GRAVITY / 2
-    return w * b / spec.wheelbase, w * a / spec.wheelbase
-
-
-def static_compression(specs: Sequence[CarSpec]) -> np.ndarray:
-    """(N, 4) [m] spring compression at rest on level ground: C = load/s_k (spec §4.2 at v_s = 0)."""
-    specs, index = _distinct(specs)
-    out = np.zeros((len(specs), 4))
-    for i, s in enumerate(specs):
-        front, rear = axle_loads(s)
-        out[i, :2] = front / s.spring_front
-        out[i, 2:] = rear / s.spring_rear
-    return out[index]
 
 
 def _per_car(value, n: int, name: str, limit: float = 1e30) -> np.ndarray:

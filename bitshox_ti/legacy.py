@@ -14,19 +14,35 @@ from collections import ChainMap
 
 # old module (under bitshox_ti) → the modules that hold its names now, the main one first
 MOVED: dict[str, tuple[str, ...]] = {
-    "files": ("base.files",), "quat": ("base.quat",), "rng": ("base.rng",),
-    "lanes": ("physics.lanes",), "layout": ("physics.layout",), "approx": ("physics.approx",),
-    "suspension": ("physics.suspension",), "tires": ("physics.tires",), "pacejka": ("physics.pacejka",),
-    "powertrain": ("physics.powertrain",), "aero": ("physics.aero",), "body": ("physics.body",),
+    "files": ("base.files",),
+    "quat": ("base.quat",),
+    "rng": ("base.rng",),
+    "lanes": ("physics.lanes",),
+    "layout": ("physics.layout",),
+    "approx": ("physics.approx",),
+    "suspension": ("physics.suspension",),
+    "tires": ("physics.tires",),
+    "pacejka": ("physics.pacejka",),
+    "powertrain": ("physics.powertrain",),
+    "aero": ("physics.aero",),
+    "body": ("physics.body",),
     "raycast": ("physics.raycast",),
-    "surfaces": ("model.surfaces",), "terrain": ("model.terrain",), "spec": ("model.spec",),
-    "runtime": ("kernels.runtime",), "step": ("kernels.classic", "kernels.launch"),
+    "surfaces": ("model.surfaces",),
+    "terrain": ("model.terrain",),
+    "spec": ("model.spec",),
+    "runtime": ("kernels.runtime",),
+    "step": ("kernels.classic", "kernels.launch"),
     "step_sim": ("kernels.sim", "kernels.launch"),
-    "stage": ("world.stage",),
+    "stage": ("world.stage", "world.route", "world.build", "world.checks"),
     "telemetry": ("outputs.telemetry",),
-    "run": ("runs.run", "runs.summary"), "drivers": ("runs.drivers",), "outcomes": ("runs.outcomes",),
+    "run": ("runs.run", "runs.checkpoint", "runs.start", "runs.summary", "base.files"),
+    "drivers": ("runs.drivers",),
+    "outcomes": ("runs.outcomes",),
     "shard": ("runs.shard", "runs.summary"),
-    "cli": ("commands.cli",), "sweep": ("commands.sweep",), "drive": ("commands.drive",),
+    "cli": ("commands.cli", "commands.cli.main", "commands.cli.run", "commands.cli.catalog", "commands.cli.drive",
+            "commands.args", "physics.figures"),
+    "sweep": ("commands.sweep",),
+    "drive": ("commands.drive",),
     "bench": ("commands.bench",),
 }
 PACKAGE = __name__.rpartition(".")[0]
@@ -83,11 +99,11 @@ class OldModuleLoader:
         """Nothing to run: the new modules run when first read."""
 
     def get_code(self, fullname):
-        """For ``python -m bitshox_ti.OLD``: the main new module's code."""
-        import importlib.util
-
+        """For ``python -m bitshox_ti.OLD``: code that runs the main new module as ``__main__``
+        (under its own name, so that its relative imports resolve)."""
         target = f"{PACKAGE}.{self.homes[0]}"
-        return importlib.util.find_spec(target).loader.get_code(target)
+        return compile(f"import runpy\nrunpy.run_module({target!r}, run_name='__main__', alter_sys=True)\n",
+                       f"<{fullname}: {target}>", "exec")
 
     def is_package(self, fullname) -> bool:
         return False

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import bitshox_ti as bs
-from bitshox_ti.fleet import axle_loads
+from bitshox_ti.physics.figures import axle_loads
 
 G = 9.81
 PRESETS = ["family", "sports", "rally", "crawler"]

@@ -5,11 +5,13 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from bitshox_ti.commands import cli
+from bitshox_ti.commands.cli import run as cli_run
 from bitshox_ti.runs.drivers import ReplayDriver, ScriptDriver
 from simcar import sim_spec
 
@@ -33,7 +35,7 @@ def test_run_writes_recording_and_summary(tmp_path, capsys):
     assert [c["preset"] for c in data["car_results"]] == ["rally", "family", "rally", "family"]
     assert all(c["distance_m"] > 1.0 for c in data["car_results"])
     assert "proving_ground: 4 cars" in out
-    verify = subprocess.run([str(cli.Path(sys.executable).with_name("rerun")), "rrd", "verify", str(rrd)],
+    verify = subprocess.run([str(Path(sys.executable).with_name("rerun")), "rrd", "verify", str(rrd)],
                             capture_output=True, text=True)
     assert verify.returncode == 0, verify.stderr
 
@@ -109,6 +111,7 @@ def test_cars_lists_each_presets_model_and_a_sim_cars_engine(capsys, monkeypatch
     """Classic rows keep their figures (0-100 km/h from throttle_force); a sim car's row has its
     model, the torque curve's peak power and torque and the estimated sprint (marked ~)."""
     from bitshox_ti.model import spec as spec_module
+    from bitshox_ti.physics import figures
 
     sim = sim_spec(name="test_sim")
     presets, preset = spec_module.presets, spec_module.CarSpec.preset.__func__
@@ -123,7 +126,7 @@ def test_cars_lists_each_presets_model_and_a_sim_cars_engine(capsys, monkeypatch
     rally = spec_module.CarSpec.preset("rally")
     accel = 4 * rally.throttle_force / rally.mass  # awd: four powered wheels
     assert rows["rally"].split()[1:3] == ["classic", "awd"] and f"{100 / 3.6 / accel:.1f} s" in rows["rally"]
-    f = cli.car_figures(sim)
+    f = figures.car_figures(sim)
     assert rows["test_sim"].split()[1:3] == ["sim", "awd"]
     assert f"~{f['t100']:.1f} s" in rows["test_sim"]
     assert f"{f['power_kw']:.0f} kW" in rows["test_sim"] and "440 N·m" in rows["test_sim"]
@@ -131,35 +134,6 @@ def test_cars_lists_each_presets_model_and_a_sim_cars_engine(capsys, monkeypatch
     for name in presets():  # the bundled sim presets (family_sim, ...) are listed as sim cars
         if name.endswith("_sim"):
             assert rows[name].split()[1] == "sim" and " kW " in rows[name] and " ~" in rows[name], rows[name]
-
-
-def test_sim_figures_peak_power_and_the_sprint_estimate_against_the_simulation():
-    """Peak power of the test car's curve: on 6000-7000 rpm, T = 740 − 0.06·rpm, so P ∝ 740·rpm −
-    0.06·rpm² peaks at 6166.7 rpm (T = 370 N·m): 238.9 kW (the other segments peak at their ends).
-    The sprint estimate (point mass, traction at the tarmac peak) against the four-wheel-drive
-    car's simulated 0-100 km/h at full throttle on flat tarmac: within 10% (it leaves out load
-    transfer, load sensitivity and wheel spin)."""
-    import bitshox_ti as bs
-
-    sim = sim_spec()
-    f = cli.car_figures(sim)
-    assert f["power_rpm"] == pytest.approx(6000 + 500 / 3, abs=1.0)
-    assert f["power_kw"] == pytest.approx(370 * (6000 + 500 / 3) * 2 * np.pi / 60 / 1000, rel=1e-4)
-    assert f["torque_nm"] == 440 and f["torque_rpm"] == 4000
-    assert cli.car_figures(bs.CarSpec.preset("rally"))["power_kw"] is None
-    assert f["brake_g"] == pytest.approx(4 * sim.brake_force / (sim.mass * 9.81), rel=1e-3)  # below the grip
-    assert cli.car_figures(sim_spec(brake_force=20000.0))["brake_g"] == pytest.approx(1.0)  # locks: tarmac D = 1
-    fleet = bs.Fleet(bs.Terrain.flat(size=(400.0, 40.0), cell=2.0, surface="tarmac"), sim)
-    fleet.place(20.0, 20.0, 0.0)
-    fleet.step(100)  # settle on the springs
-    fleet.set_controls(throttle=1.0)
-    start = fleet.time
-    while fleet.state().velocity[0, 0] < 100 / 3.6 and fleet.time - start < 20:
-        fleet.step(2)
-    simulated = fleet.time - start
-    assert f["t100"] == pytest.approx(simulated, rel=0.10)
-    weak = sim_spec(engine_torque=(60, 70, 75, 75, 70, 60, 50), drag_area=1.5)
-    assert cli.sim_sprint(weak, limit=20.0) is None  # too weak to reach 100 km/h in 20 s: no figure
 
 
 def test_run_with_a_sim_car_records_its_engine_and_tires(tmp_path, capsys):
@@ -211,7 +185,7 @@ def test_ctrl_c_ends_the_run_cleanly_with_valid_outputs(tmp_path, sig):
     assert proc.returncode == 130, err
     data = json.loads(summary.read_text())
     assert data["interrupted"] is True and 0 < data["sim_seconds"] < 3000
-    verify = subprocess.run([str(cli.Path(sys.executable).with_name("rerun")), "rrd", "verify", str(rrd)],
+    verify = subprocess.run([str(Path(sys.executable).with_name("rerun")), "rrd", "verify", str(rrd)],
                             capture_output=True, text=True)
     assert verify.returncode == 0, verify.stderr
 
@@ -258,7 +232,7 @@ def test_progress_says_when_the_first_step_compiles_the_kernels(monkeypatch):
     run(stage, specs, seconds=0.5, driver=bs.AutopilotDriver(), progress=calls.append)
     assert calls and not any(c["compiling"] for c in calls)
 
-    bar = cli._ProgressBar(0.5)
+    bar = cli_run.ProgressBar(0.5)
     try:
         bar({**calls[0], "compiling": True})
         assert bar.progress.tasks[0].fields["status"] == COMPILING

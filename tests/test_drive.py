@@ -736,7 +736,7 @@ def _free_port():
 
 def _stand_in_viewer(port, save):
     """`rerun --port P --save FILE`: listens where a viewer would, writes what reaches it (no window)."""
-    p = subprocess.Popen([str(cli.Path(sys.executable).with_name("rerun")), "--port", str(port), "--save", str(save)],
+    p = subprocess.Popen([str(Path(sys.executable).with_name("rerun")), "--port", str(port), "--save", str(save)],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = drive.time.monotonic() + 20
     while not drive._listening(port):

@@ -182,7 +182,7 @@ def test_route_tracker_keeps_still_cars_and_projects_the_rest():
 
 
 def stage_tracker(route):
-    from bitshox_ti.world.stage import RouteTracker
+    from bitshox_ti.world.route import RouteTracker
 
     return RouteTracker(route, 0.0)
 

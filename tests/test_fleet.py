@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import bitshox_ti as bs
-from bitshox_ti.fleet import static_compression
+from bitshox_ti.physics import figures
+from bitshox_ti.physics.figures import static_compression
 
 
 @pytest.fixture
@@ -227,16 +228,16 @@ def test_specs_unstable_at_the_step_are_refused_with_number_and_bound(terrain, r
                                          r"stability number \(ω·dt\)² \+ 2·γ·dt = [0-9.]+; the integrator is stable "
                                          r"only below 4"):
         bs.Fleet(terrain, [rally, stiff])
-    m_front = bs.fleet.axle_loads(rally)[0] / 9.81
+    m_front = figures.axle_loads(rally)[0] / 9.81
     # Just inside the bound at the largest step: a warning that names the margin.
     k = 3.0 * m_front / 0.02**2 - rally.mass / 4 * 40.0**2
     edgy = rally.replace(spring_front=k, damper_front=0.0)
     with pytest.warns(RuntimeWarning, match=r"within a factor 1.3 of the stability bound 4"):
         bs.Fleet(terrain, edgy, dt=0.02)
-    number, axle = bs.fleet.stability_number(edgy, 0.02)
+    number, axle = figures.stability_number(edgy, 0.02)
     assert number == pytest.approx(3.0) and axle == "front"
     for name in bs.presets():  # every preset is far inside the bound at the default step
-        assert bs.fleet.stability_number(bs.CarSpec.preset(name), bs.DEFAULT_DT)[0] < 0.25
+        assert figures.stability_number(bs.CarSpec.preset(name), bs.DEFAULT_DT)[0] < 0.25
 
 
 def test_checkpoint_continues_bit_identically(tmp_path):

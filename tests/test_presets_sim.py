@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import bitshox_ti as bs
+from bitshox_ti.physics import figures
 from bitshox_ti.runs import drivers
 from bitshox_ti.runs.run import run
 from bitshox_ti.model.spec import SIM_FIELDS, CarModel, CarSpec
@@ -97,14 +98,14 @@ def test_preset_ride_frequency_damping_and_sag_are_realistic(name):
     sag inside the travel; and the anti-roll bars keep the suspension far inside the integrator's
     stability bound at the default step."""
     s = spec(name)
-    sag = bs.fleet.static_compression([s])[0]
-    for axle, load, c in zip(("front", "rear"), bs.fleet.axle_loads(s), (sag[0], sag[2])):
+    sag = figures.static_compression([s])[0]
+    for axle, load, c in zip(("front", "rear"), figures.axle_loads(s), (sag[0], sag[2])):
         m_c = load / 9.81
         k, d = s.axle("spring", axle), s.axle("damper", axle)
         assert 1.0 <= math.sqrt(k / m_c) / (2 * math.pi) <= 2.5
         assert 0.2 <= d / (2 * math.sqrt(k * m_c)) <= 0.6
         assert c < 0.7 * s.axle("travel", axle)
-    assert bs.fleet.stability_number(s, bs.DEFAULT_DT)[0] < 0.25
+    assert figures.stability_number(s, bs.DEFAULT_DT)[0] < 0.25
 
 
 @pytest.fixture(scope="module")

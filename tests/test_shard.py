@@ -12,7 +12,7 @@ import pytest
 import rerun.chunk as rc
 
 import bitshox_ti as bs
-from bitshox_ti.commands import cli
+from bitshox_ti.commands import args, cli
 from bitshox_ti.runs.run import run
 from bitshox_ti.runs.shard import Shard, shards
 from bitshox_ti.runs.summary import load_summary, merge_summaries
@@ -76,7 +76,7 @@ class Probe(bs.AutopilotDriver):
 
 
 def _field(cars, mix="rally=0.5,family=0.25,sports=0.25"):
-    return cli.fleet_specs(cars, None, mix)
+    return args.fleet_specs(cars, None, mix)
 
 
 def _cars(results):

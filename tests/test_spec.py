@@ -5,7 +5,7 @@ import math
 import pytest
 
 import bitshox_ti as bs
-from bitshox_ti.fleet import axle_loads, static_compression
+from bitshox_ti.physics.figures import axle_loads, static_compression
 from bitshox_ti.model.spec import CarModel, CarSpec, DriveType
 
 CLASSIC_PRESETS = ["crawler", "family", "rally", "sports"]  # the spec's laws (model "classic")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import stat
 import tomllib
@@ -97,3 +98,9 @@ def write_atomic(path: str | Path, write: Callable[[Path], None]) -> None:
     tmp = part_path(path)
     write(tmp)
     os.replace(tmp, path)
+
+
+def write_json(path: str | Path, data: dict) -> None:
+    """Write JSON atomically (temporary file, then rename); NaN and infinities are refused."""
+    text = json.dumps(data, indent=2, allow_nan=False) + "\n"
+    write_atomic(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))

@@ -891,7 +891,7 @@ def drive(stage: Any, specs: Sequence[Any], *, source: Any, names: Sequence[str]
     from ..fleet import Fleet
     from ..runs.drivers import BroadcastDriver
     from ..runs.outcomes import Outcomes
-    from ..runs.run import after_control_step
+    from ..runs.start import StartField
 
     if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
         raise ValueError(f"seconds={seconds!r}: must be a positive number of simulated seconds")
@@ -902,14 +902,9 @@ def drive(stage: Any, specs: Sequence[Any], *, source: Any, names: Sequence[str]
     names = list(names) if names is not None else [s.name for s in specs]
     fleet = Fleet(stage.terrain, list(specs), dt=dt)
     n = fleet.n_cars
-    x, y, yaw = stage.spawn(n, seed=seed)
-    fleet.place(x, y, yaw)
-    slot_mate = np.arange(n) - getattr(stage, "start_slots", n)  # a large field starts in waves, as in run
-    waiting = slot_mate >= 0
-    if waiting.any():
-        fleet.park(np.flatnonzero(waiting))
+    start = StartField.place(fleet, stage, seed)  # a large field starts in waves, as in run
     outcomes = Outcomes(stage, n)
-    outcomes.start_time[waiting] = np.nan
+    outcomes.start_time[start.waiting] = np.nan
     driver = BroadcastDriver(control_hz=control_hz)
     driver.reset(fleet, stage)
     per_control = max(1, round(1.0 / (control_hz * fleet.dt)))
@@ -993,7 +988,7 @@ def drive(stage: Any, specs: Sequence[Any], *, source: Any, names: Sequence[str]
                 if recording is not None and fleet.steps % per_frame == 0:
                     log_frame()
                 fleet.step(min(end - fleet.steps, per_frame - fleet.steps % per_frame))
-            state = after_control_step(fleet, stage, outcomes, waiting, slot_mate, (x, y, yaw), recording)
+            state = start.after_control_step(fleet, stage, outcomes, recording)
             if first:  # the first launch compiled the kernel and the recording opened: pace from here
                 pacer.restart(fleet.time)
                 first = False

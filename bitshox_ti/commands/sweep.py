@@ -1022,7 +1022,7 @@ def _record(stage, base, result: SweepResult, params, fields, job_base, out: Pat
     if summary["interrupted"]:
         raise KeyboardInterrupt
     summary["variants"] = {name: v for name, v in picks}
-    from ..runs.run import write_json
+    from ..base.files import write_json
 
     write_json(out / "best_worst.json", summary)
 
@@ -1254,7 +1254,7 @@ class _Bar:
 
 def add_parser(sub, parser_class) -> None:
     """``bitshox sweep``'s arguments (see the README)."""
-    from .cli import _positive_float, _positive_int, add_control_arguments
+    from .args import add_control_arguments, positive_float, positive_int
 
     s = sub.add_parser("sweep", help="sweep or optimise a car's parameters on a stage",
                        description="Drive many variants of a car down a stage (one fleet run per batch) and rank them.")
@@ -1263,23 +1263,23 @@ def add_parser(sub, parser_class) -> None:
     s.add_argument("--vary", action="append", metavar="FIELD=LOW:HIGH|FIELD=V1,V2",
                    help="a parameter to vary (repeatable): a car field (or an axle shorthand like friction) "
                         "over a range, or a list of values")
-    s.add_argument("--samples", type=_positive_int("--samples", MAX_VARIANTS), metavar="N",
+    s.add_argument("--samples", type=positive_int("--samples", MAX_VARIANTS), metavar="N",
                    help=f"variants for random/sobol, the budget for cmaes (default {DEFAULT_SAMPLES})")
     s.add_argument("--grid", metavar="16x16", help=f"grid points per range parameter (default {DEFAULT_GRID} each)")
     s.add_argument("--method", choices=METHODS, help="grid (default), random (default with --samples), sobol, cmaes")
-    s.add_argument("--repeats", type=_positive_int("--repeats", 10_000), default=4,
+    s.add_argument("--repeats", type=positive_int("--repeats", 10_000), default=4,
                    help="runs per variant, the autopilot at different paces (default 4)")
     s.add_argument("--objective", default="stage_time", metavar="|".join(OBJECTIVES),
                    help="what to rank by, mean over repeats; NAME:min or NAME:max overrides the direction "
                         "(default stage_time, lower is better)")
-    s.add_argument("--seconds", type=_positive_float("--seconds", 86400.0), default=120.0,
+    s.add_argument("--seconds", type=positive_float("--seconds", 86400.0), default=120.0,
                    help="simulated seconds per run at most (default 120)")
-    s.add_argument("--hz", type=_positive_float("--hz", 10000.0), default=200.0, help="physics rate [Hz] (default 200)")
+    s.add_argument("--hz", type=positive_float("--hz", 10000.0), default=200.0, help="physics rate [Hz] (default 200)")
     s.add_argument("--seed", type=int, default=0, help="seed for samples, optimiser, pace and spawn jitter (default 0)")
     s.add_argument("--driver", default="autopilot", metavar="autopilot|constant|script:FILE",
                    help="who drives (default autopilot); constant uses --throttle/--brake/--steer")
     add_control_arguments(s)
-    s.add_argument("--popsize", type=_positive_int("--popsize", 100_000), help="cmaes: variants per generation")
+    s.add_argument("--popsize", type=positive_int("--popsize", 100_000), help="cmaes: variants per generation")
     s.add_argument("--tolerance", type=float, metavar="TOL",
                    help="cmaes: stop when a generation's objective spread is below TOL")
     s.add_argument("--out", default="sweep", metavar="DIR",
@@ -1287,12 +1287,12 @@ def add_parser(sub, parser_class) -> None:
     s.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
                    help="run batches as Ray tasks: a local Ray runtime, or join the cluster at ADDRESS "
                         "(e.g. auto, or ray://head:10001); needs pip install 'bitshox_ti[ray]'")
-    s.add_argument("--batch", type=_positive_int("--batch", 10_000_000), default=DEFAULT_BATCH_CARS, metavar="CARS",
+    s.add_argument("--batch", type=positive_int("--batch", 10_000_000), default=DEFAULT_BATCH_CARS, metavar="CARS",
                    help=f"cars per fleet run (default {DEFAULT_BATCH_CARS})")
     s.add_argument("--record-best", type=int, default=3, metavar="K",
                    help="record the best K and worst K variants to best_worst.rrd (default 3; 0: none)")
     s.add_argument("--no-plots", action="store_true", help="no PNG plots (they need matplotlib)")
-    s.add_argument("--threads", type=_positive_int("--threads"), help="CPU threads in this process (default: all)")
+    s.add_argument("--threads", type=positive_int("--threads"), help="CPU threads in this process (default: all)")
     s.add_argument("--quiet", action="store_true", help="no progress bar or report, only errors")
 
 
@@ -1300,11 +1300,11 @@ def cmd_sweep(args) -> int:
     """``bitshox sweep``: bad arguments raise ValueError (the CLI prints one line, exit 2)."""
     from ..kernels import runtime
     from ..world.stage import Stage
-    from .cli import UsageError, _load_car, make_driver
+    from .args import UsageError, load_car, make_driver
 
     if not args.vary:
         raise UsageError("give at least one --vary FIELD=LOW:HIGH (e.g. --vary spring_front=20000:80000)")
-    base = _load_car(args.car)
+    base = load_car(args.car)
     vary: dict[str, Any] = {}
     for text in args.vary:
         name, spec = parse_vary(text)

@@ -23,7 +23,7 @@ from ..base import quat, rng
 from ..base.files import open_data_file, read_npz, write_atomic
 from ..fleet import Fleet, FleetState
 from ..model.surfaces import FRICTION, MAGIC_FORMULA, magic_formula_peak
-from ..world.stage import RouteTracker
+from ..world.route import RouteTracker
 
 DEFAULT_CONTROL_HZ = 50.0
 TC_SLIP_LOW, TC_SLIP_HIGH = 0.8, 1.2  # traction control: full throttle up to 0.8 × the peak slip, none from 1.2 ×

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..base import quat
 from ..fleet import FleetState
-from ..world.stage import RouteTracker
+from ..world.route import RouteTracker
 
 
 class Outcomes:

@@ -1,5 +1,5 @@
-"""Run summaries (JSON, schema ``bitshox.run-summary/1``): reading one back, and merging the
-summaries of a run's shards into the summary of the whole run."""
+"""Run summaries (JSON, schema ``bitshox.run-summary/1``): the summary of a run, reading one back,
+and merging the summaries of a run's shards into the summary of the whole run."""
 
 from __future__ import annotations
 
@@ -7,10 +7,57 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
+from .. import __version__
 from .outcomes import aggregates, per_preset
 from .shard import Shard
 
 SUMMARY_SCHEMA = "bitshox.run-summary/1"
+
+
+def run_summary(stage, fleet, driver, records: list[dict], *, names: Sequence[str], seed: int, laps: int,
+                seconds: float, wall: float, rate: float | None, interrupted: bool, resume, checkpoint,
+                record, recording_id: str | None, shard: Shard | None) -> dict:
+    """The summary of a run: its facts, the aggregates and per-preset figures of its cars'
+    ``records`` (outcomes.records), and the records themselves. ``wall`` [s] the run's wall time,
+    ``rate`` [car-steps/s] measured after the first step's compile (None if nothing was timed)."""
+    n = fleet.n_cars
+    return {
+        "schema": SUMMARY_SCHEMA,
+        "bitshox_version": __version__,
+        "stage": {"name": stage.name, "path": str(stage.path), "route_length_m": round(stage.route.length, 3),
+                  "closed": bool(stage.route.closed), "laps": laps if stage.route.closed else None},
+        "seed": seed,
+        "driver": type(driver).__name__,
+        "dt_s": fleet.dt,
+        "physics_hz": 1.0 / fleet.dt,
+        "control_hz": driver.control_hz,
+        "cars": n,
+        "presets": {name: names.count(name) for name in dict.fromkeys(names)},
+        "sim_seconds": round(fleet.time, 6),
+        "requested_seconds": seconds,
+        "wall_seconds": round(wall, 3),
+        "car_steps_per_second": rate,
+        "real_time_factor": round(fleet.time / wall, 3) if wall > 0 else None,
+        "interrupted": interrupted,
+        "resumed_from": str(resume) if resume else None,
+        "checkpoint": str(checkpoint) if checkpoint else None,
+        "recording": str(record) if record else None,
+        "recording_id": recording_id,
+        "shard": shard.to_json() if shard is not None else None,
+        "aggregates": aggregates(records),
+        "per_preset": per_preset(records),
+        "car_results": records,
+    }
+
+
+def run_facts(stage, specs, names, seed, seconds, dt, laps, driver, record_hz, track, shards) -> dict:
+    """What makes a run the run it is, for the recording id its shards share."""
+    presets = {name: names.count(name) for name in dict.fromkeys(names)}
+    return {"stage": [stage.name, str(stage.path), round(stage.route.length, 3)], "cars": len(specs),
+            "presets": presets, "specs": {name: repr(specs[names.index(name)]) for name in presets},
+            "seed": seed, "seconds": seconds, "dt": dt, "laps": laps, "driver": type(driver).__name__,
+            "control_hz": driver.control_hz, "record_hz": record_hz, "track": list(track), "shards": shards}
+
 
 # Facts of the run every shard's summary must agree on (stage, field, driver, times, version).
 _SAME = ("schema", "bitshox_version", "stage", "seed", "driver", "dt_s", "physics_hz", "control_hz",

@@ -1,0 +1,7 @@
+"""python -m bitshox_ti.commands.cli"""
+
+import sys
+
+from .main import main
+
+sys.exit(main())

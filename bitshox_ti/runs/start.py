@@ -1,0 +1,77 @@
+"""The start of a run: every car on its slot of the stage's start layout, and a field larger than
+the start area in waves: later cars wait, parked on their slots, until the car before them on the
+slot has cleared the start line (or is out of the race). After each control step the outcomes are
+updated, the cars whose slot cleared start, and the events go to the recording."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..fleet import Fleet, FleetState
+from .outcomes import Outcomes
+
+START_CLEARANCE = 5.0  # [m] past the start line before the next car takes the slot
+
+
+@dataclasses.dataclass
+class StartField:
+    """Where each car starts and who waits. N cars."""
+
+    x: np.ndarray  # (N,) [m] each car's slot
+    y: np.ndarray  # (N,) [m]
+    yaw: np.ndarray  # (N,) [rad]
+    slot_mate: np.ndarray  # (N,) int: the car before it on its slot (negative: none)
+    waiting: np.ndarray  # (N,) bool: parked until its slot clears
+
+    @classmethod
+    def place(cls, fleet: Fleet, stage, seed: int, field_cars: int | None = None,
+              first: int = 0) -> StartField:
+        """Put the fleet's cars on their slots of a field of ``field_cars`` (default the fleet's; a
+        shard's cars, from ``first`` on, stand where they stand in the whole field) and park those
+        that wait. A shard's car whose slot mate is in another shard has none here: it starts at once."""
+        n = fleet.n_cars
+        spawn = stage.spawn(field_cars if field_cars is not None else n, seed=seed)
+        x, y, yaw = (a[first:first + n] for a in spawn)
+        fleet.place(x, y, yaw)
+        slot_mate = np.arange(n) - getattr(stage, "start_slots", n)
+        waiting = slot_mate >= 0
+        if waiting.any():
+            fleet.park(np.flatnonzero(waiting))
+        return cls(x, y, yaw, slot_mate, waiting)
+
+    def after_control_step(self, fleet: Fleet, stage, outcomes: Outcomes, recording) -> FleetState:
+        """After a control step's physics: the outcomes updated, waiting cars released onto the
+        slots that cleared, the events recorded. Returns the fleet's state from then."""
+        state = fleet.state()
+        events = outcomes.update(fleet.time, state)
+        if self.waiting.any():
+            events += self.release(fleet, outcomes)
+            state = fleet.state()
+        if recording is not None:
+            for car, text in events:
+                recording.event(text, car=car)
+        return state
+
+    def release(self, fleet: Fleet, outcomes: Outcomes) -> list[tuple[int, str]]:
+        """Start the waiting cars whose slot is clear: the car before them on it has crossed the
+        start line (by START_CLEARANCE), or is out of the race (rolled, off the terrain, diverged)."""
+        mate = np.maximum(self.slot_mate, 0)
+        clear = (outcomes.position[mate] > outcomes.start_s + START_CLEARANCE) | outcomes.out[mate]
+        go = np.flatnonzero(self.waiting & ~self.waiting[mate] & clear)
+        if len(go) == 0:
+            return []
+        fleet.place(self.x[go], self.y[go], self.yaw[go], cars=go)
+        self.waiting[go] = False
+        t = fleet.time
+        outcomes.start_time[go] = t
+        return [(int(i), f"started at t = {t:.2f} s") for i in go]
+
+    def state_dict(self) -> dict:
+        return {"spawn_x": self.x, "spawn_y": self.y, "spawn_yaw": self.yaw, "slot_mate": self.slot_mate,
+                "waiting": self.waiting}
+
+    @classmethod
+    def from_state_dict(cls, d: dict) -> StartField:
+        return cls(d["spawn_x"], d["spawn_y"], d["spawn_yaw"], d["slot_mate"], d["waiting"])
