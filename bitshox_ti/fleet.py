@@ -25,12 +25,8 @@ from .state import FleetState, FleetView
 
 DEFAULT_DT = 1.0 / 200.0  # [s] physics step: 5 ms, stable for every preset (README, "Physics step")
 DEFAULT_LANES = 8  # the kernels' lane group (bitshox_ti.physics.lanes; the fastest here, docs/benchmarks.md)
-# Below these many cars a kernel runs its loop on the calling thread: Taichi's parallel loop gains
-# nothing there, and dispatching it costs (measured here, 2 threads: classic 100 cars 260 -> 220 µs
-# a launch, 500 cars even, and the README's 200-car run 22.3-23.2 s -> 19.0 s; sim lane groups 200
-# cars 947 -> 845 µs, 500 cars 2.39 -> 2.25 ms, 600 cars 2.47 parallel against 2.65 ms, 1,000 cars
-# 2.4 against 4.5 ms; docs/benchmarks.md). The classic kernel's loop has one iteration per car, the
-# sim kernel's one per sim car.
+# Below these many cars (classic) or sim cars a kernel runs its loop on the calling thread: Taichi's
+# parallel loop gains nothing there and dispatching it costs (docs/benchmarks.md, "What was tried").
 CLASSIC_SERIAL_BELOW = 500
 SIM_SERIAL_BELOW = 600
 
@@ -283,16 +279,26 @@ class Fleet:
             return
         from .kernels.launch import launch  # compiled on first use, after runtime.init
 
-        t = self.terrain
-        grid = (float(t.cell), float(t.origin[0]), float(t.origin[1]), self.dt, int(n))
         if len(self.sim_idx) < self.n_cars:
-            launch(self._classic_kernel(), self.car_p, self.wheel_p, self.body, self.wheel_s, self.ctrl, self.flags,
-                   self.wheel_o, self._heights, self._surfaces, self._surf_mu, *grid)
+            launch(self._classic_kernel(), *self._classic_args(n))
         if len(self.sim_idx):
-            launch(self._sim_kernel(), self.car_p, self.wheel_p, self.body, self.wheel_s, self.ctrl, self.flags,
-                   self.wheel_o, self.sim_idx, self.sim_p, self.simw_p, self.sim_s, self.sim_o, self.simw_o,
-                   self._heights, self._surfaces, self._surf_mu, self._tire_tab, *grid)
+            launch(self._sim_kernel(), *self._sim_args(n))
         self.steps += int(n)
+
+    def _terrain_args(self) -> tuple:
+        t = self.terrain
+        return self._heights, self._surfaces, self._surf_mu, float(t.cell), float(t.origin[0]), float(t.origin[1])
+
+    def _classic_args(self, n: int) -> tuple:
+        """The classic kernel's arguments for ``n`` steps, in its signature's groups."""
+        return (self.car_p, self.wheel_p, self.ctrl, self.body, self.wheel_s, self.flags, self.wheel_o,
+                *self._terrain_args(), self.dt, int(n))
+
+    def _sim_args(self, n: int) -> tuple:
+        """The sim kernel's arguments for ``n`` steps, in its signature's groups."""
+        return (self.car_p, self.wheel_p, self.sim_idx, self.sim_p, self.simw_p, self._tire_tab, self.ctrl,
+                self.body, self.wheel_s, self.flags, self.sim_s, self.wheel_o, self.sim_o, self.simw_o,
+                *self._terrain_args(), self.dt, int(n))
 
     # -- checkpoints --------------------------------------------------------------------------
 

@@ -213,8 +213,9 @@ def box_contact(terrain, surf_mu, pos, r, vel, omega, box_center, box_half, inv_
 
 
 def step(car_p, wheel_p, body, wheel_s, ctrl, flags, wheel_o, terrain, surf_mu, dt, n_steps=1):
-    """step.step_kernel in NumPy (the classic model; sim cars are left as they are): advance the
-    buffers (car-major, see ``layout``; updated in place) by n_steps physics steps of dt, in float64 (stored back as float32 each step)."""
+    """kernels.classic.step_kernel in NumPy (the classic model; sim cars are left as they are):
+    advance the buffers (car-major, see ``physics.layout``; updated in place) by n_steps physics
+    steps of dt, in float64 (stored back as float32 each step)."""
     from .physics import layout as L
     from .physics.body import GRAVITY
 
@@ -279,21 +280,31 @@ def step(car_p, wheel_p, body, wheel_s, ctrl, flags, wheel_o, terrain, surf_mu, 
         wheel_s[live, :, L.LENGTH] = length
         wheel_s[live, :, L.SPIN_RATE] = rate
         wheel_s[live, :, L.SPIN] = np.mod(wheel_s[live, :, L.SPIN] + rate * dt, 2 * np.pi)
-        out = np.zeros((len(live), 4, L.WHEEL_O))
-        out[..., L.CONTACT] = contact
-        out[..., L.COMPRESSION] = comp
-        out[..., L.SURFACE] = np.where(hit, surface, -1)
-        out[..., L.STEER_ANGLE] = np.where(steered, steer[live][:, None], 0.0)
-        out[..., L.GRIP] = mu * load
-        for k, v in ((L.F_SUSPENSION, f_s), (L.F_LATERAL, f_lat), (L.F_THROTTLE, f_thr), (L.F_BRAKE, f_b),
-                     (L.CENTER, center), (L.CONTACT_POINT, point), (L.NORMAL, n), (L.FORWARD, p)):
-            out[..., k:k + 3] = v
-        state = np.concatenate([pos2, q2, vel2, omega2], 1)
-        bad = ~(np.isfinite(state).all(1) & (np.linalg.norm(vel2, axis=1) < L.MAX_SPEED)
-                & (np.linalg.norm(omega2, axis=1) < L.MAX_SPIN))
-        flags[live[bad]] |= L.DIVERGED
-        wheel_o[live] = np.where(np.isfinite(out), out, np.where(bad[:, None, None], 0.0, out))
-        good = live[~bad]
-        body[good] = state[~bad]
-        up_z = 1.0 - 2.0 * (q2[~bad, 0] ** 2 + q2[~bad, 1] ** 2)
-        flags[good] = (flags[good] & ~(L.ROLLED | L.PLACED)) | np.where(up_z < 0, L.ROLLED, 0)
+        scalars = {L.CONTACT: contact, L.COMPRESSION: comp, L.SURFACE: np.where(hit, surface, -1),
+                   L.STEER_ANGLE: np.where(steered, steer[live][:, None], 0.0), L.GRIP: mu * load}
+        vectors = {L.F_SUSPENSION: f_s, L.F_LATERAL: f_lat, L.F_THROTTLE: f_thr, L.F_BRAKE: f_b, L.CENTER: center,
+                   L.CONTACT_POINT: point, L.NORMAL: n, L.FORWARD: p}
+        _store(body, wheel_o, flags, live, scalars, vectors, pos2, q2, vel2, omega2)
+
+
+def _store(body, wheel_o, flags, live, scalars: dict, vectors: dict, pos, q, vel, omega) -> None:
+    """One step's end for the ``live`` cars: their wheel outputs (``scalars`` and ``vectors``: the
+    values of each wheel_o column, a vector's by its first column) and, unless their new state diverged
+    (non-finite, or past MAX_SPEED / MAX_SPIN: flagged DIVERGED, the outputs' non-finite values
+    zeroed), their body state and the ROLLED flag."""
+    from .physics import layout as L
+
+    out = np.zeros((len(live), 4, L.WHEEL_O))
+    for k, v in scalars.items():
+        out[..., k] = v
+    for k, v in vectors.items():
+        out[..., k:k + 3] = v
+    state = np.concatenate([pos, q, vel, omega], 1)
+    bad = ~(np.isfinite(state).all(1) & (np.linalg.norm(vel, axis=1) < L.MAX_SPEED)
+            & (np.linalg.norm(omega, axis=1) < L.MAX_SPIN))
+    flags[live[bad]] |= L.DIVERGED
+    wheel_o[live] = np.where(np.isfinite(out), out, np.where(bad[:, None, None], 0.0, out))
+    good = live[~bad]
+    body[good] = state[~bad]
+    up_z = 1.0 - 2.0 * (q[~bad, 0] ** 2 + q[~bad, 1] ** 2)
+    flags[good] = (flags[good] & ~(L.ROLLED | L.PLACED)) | np.where(up_z < 0, L.ROLLED, 0)

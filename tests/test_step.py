@@ -82,11 +82,8 @@ def _plain_step(fleet, n):
     the classic kernel's options as launch.launch compiles it."""
     from bitshox_ti.kernels import launch
 
-    t = fleet.terrain
     with launch._compile_config(launch.LANE_COMPILE):
-        fleet._classic_kernel()(fleet.car_p, fleet.wheel_p, fleet.body, fleet.wheel_s, fleet.ctrl, fleet.flags,
-                                      fleet.wheel_o, fleet._heights, fleet._surfaces, fleet._surf_mu, float(t.cell),
-                                      float(t.origin[0]), float(t.origin[1]), fleet.dt, n)
+        fleet._classic_kernel()(*fleet._classic_args(n))
 
 
 def test_direct_launch_matches_the_plain_kernel_call():

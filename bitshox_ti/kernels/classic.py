@@ -317,9 +317,20 @@ def _step_kernel(lanes: int, serial: bool):
     over the groups parallel or, for small fleets, serial."""
 
     @ti.kernel
-    def step_kernel(car_p: F2, wheel_p: F3, body: F2, wheel_s: F3, ctrl: F2, flags: I1, wheel_o: F3,
-                    heights: F2, surfaces: I2, surf_mu: F1,
-                    cell: ti.f32, ox: ti.f32, oy: ti.f32, dt: ti.f32, n_steps: ti.i32):
+    def step_kernel(
+        # parameters (per car, static): car_p (N, CAR_P), wheel_p (N, 4, WHEEL_P)
+        car_p: F2, wheel_p: F3,
+        # inputs: ctrl (N, CTRL), held for the launch
+        ctrl: F2,
+        # state in/out: body (N, BODY), wheel_s (N, 4, WHEEL_S), flags (N,)
+        body: F2, wheel_s: F3, flags: I1,
+        # outputs of the last step: wheel_o (N, 4, WHEEL_O)
+        wheel_o: F3,
+        # terrain: heights (nx, ny) [m], surface ids (nx, ny), friction per surface; cell [m], origin [m]
+        heights: F2, surfaces: I2, surf_mu: F1, cell: ti.f32, ox: ti.f32, oy: ti.f32,
+        # the launch: step [s], number of steps
+        dt: ti.f32, n_steps: ti.i32,
+    ):
         x_max = ox + (heights.shape[0] - 1) * cell
         y_max = oy + (heights.shape[1] - 1) * cell
         n = body.shape[0]
@@ -359,7 +370,8 @@ def _step_kernel(lanes: int, serial: bool):
 def step_kernel(lanes: int = 8, serial: bool = False):
     """The classic step kernel for lane groups of ``lanes`` cars (one of LANE_CHOICES; 1: the
     scalar path, one car per loop iteration), on all threads or, ``serial``, on the calling one
-    (for small fleets: Fleet.step, fleet.CLASSIC_SERIAL_BELOW). Arguments: the fleet's packed
-    buffers, the terrain and (cell, ox, oy, dt, n_steps); launch it with :func:`launch.launch`,
+    (for small fleets: Fleet.step, fleet.CLASSIC_SERIAL_BELOW). Arguments, grouped by role:
+    parameters, inputs, state, outputs, terrain, the launch (see the kernel's signature); launch it
+    with :func:`launch.launch`,
     which compiles it with LANE_COMPILE. Every variant gives the same bits."""
     return kernel_variant(_step_kernel, lanes, serial)

@@ -68,7 +68,7 @@ class _Prepared:
     """A compiled kernel's launch context with its arguments set, kept for the next launch.
 
     Taichi's Python side rebuilds the launch context and converts every argument on every call
-    (~5 µs per array, ~0.1-0.2 ms a launch here). Fleet.step passes the same buffers each time, so
+    (docs/benchmarks.md, "What was tried"). Fleet.step passes the same buffers each time, so
     the context is built once; a later launch with the same buffer objects (checked by identity,
     through weak references: a freed buffer never matches) only sets the scalars again."""
 
@@ -125,8 +125,8 @@ def launch(kernel, *args) -> None:
     """``kernel(*args)``, minus Taichi's per-call work to find the compiled kernel and set up its
     arguments.
 
-    Taichi looks the compiled kernel up from the arguments' types on every call (~0.35 ms here,
-    as long as stepping a thousand cars takes): the first call compiles and remembers it, later
+    Taichi looks the compiled kernel up from the arguments' types on every call (as long as
+    stepping a thousand cars takes: docs/benchmarks.md): the first call compiles and remembers it, later
     calls launch it directly, through a launch context kept for the same buffers (_Prepared).
     The arguments' types never change (float32/int32 buffers of fixed dimensions, scalars), so
     neither would the lookup. Uses Taichi 1.7's Kernel internals (the version is pinned); falls

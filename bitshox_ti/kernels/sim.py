@@ -414,15 +414,61 @@ def clear_non_finite_sim(sim_o: ti.template(), simw_o: ti.template(), k, mask):
             store_w(simw_o, k, mask & (finite(v) == 0), w, j, zeros(v))
 
 
+@ti.func
+def sim_step_group(c, k, valid, live, fl, car_p: ti.template(), wheel_p: ti.template(), sim_p: ti.template(),
+                   simw_p: ti.template(), ctrl: ti.template(), body: ti.template(), ws: ti.template(),
+                   ss: ti.template(), wo: ti.template(), so: ti.template(), swo: ti.template(),
+                   heights: ti.template(), surfaces: ti.template(), surf_mu: ti.template(), tire_tab: ti.template(),
+                   cell, ox, oy, x_max, y_max, dt, n_steps):
+    """``n_steps`` physics steps of a lane group of sim cars (cars ``c``, sim rows ``k``, its
+    ``live`` lanes), the body state in local variables and the wheel and engine state and outputs
+    in the local arrays ws, ss, wo, so, swo meanwhile; stores the body state of the ``valid``
+    lanes and returns their flags."""
+    pos, q, vel, omega = load_body(body, c)
+    # The controls hold for the whole launch: the steered wheels' direction is computed once.
+    steer = load(ctrl, c, L.STEER) * load(car_p, c, L.MAX_STEER)
+    heading = vec3(ti.cos(steer), ti.sin(steer), zeros(steer))
+    for _ in range(n_steps):
+        live, fl = leave_terrain(live, fl, pos, ox, oy, x_max, y_max)
+        if not any_lane(live):
+            break
+        r = quat_to_matrix(q)
+        fresh = (fl & L.PLACED) != 0
+        f_s, t_s = suspension_stage(c, k, live, wheel_p, ws, wo, sim_p, heights, surfaces, cell, ox, oy, pos, r,
+                                    heading, fresh, dt)
+        f_a, t_a = aero_stage(c, k, car_p, wheel_p, sim_p, r, vel)
+        f_t, t_t = tire_stage(c, k, live, car_p, wheel_p, ws, wo, ctrl, sim_p, simw_p, ss, so, swo, tire_tab, pos,
+                              r, vel, omega, f_s + f_a, steer, heading, dt)
+        f_b, t_b = chassis_contact(c, car_p, heights, surfaces, surf_mu, cell, ox, oy, pos, r, vel, omega, dt)
+        pos, q, vel, omega, fl, bad = body_step(c, live, car_p, fl, wo, pos, q, r, vel, omega,
+                                                f_s + f_a + f_t + f_b, t_s + t_a + t_t + t_b, dt)
+        if any_lane(bad):
+            clear_non_finite_sim(so, swo, k, bad)
+        live &= bad == 0
+    store_body(body, c, valid, pos, q, vel, omega)
+    return fl
+
+
 def _sim_step_kernel(lanes: int, serial: bool):
     """The sim kernel over lane groups of ``lanes`` sim cars (a compile-time constant), its loop
     parallel or, for small fleets, serial."""
 
     @ti.kernel
-    def sim_step_kernel(car_p: F2, wheel_p: F3, body: F2, wheel_s: F3, ctrl: F2, flags: I1, wheel_o: F3,
-                        sim_idx: I1, sim_p: F2, simw_p: F3, sim_s: F2, sim_o: F2, simw_o: F3,
-                        heights: F2, surfaces: I2, surf_mu: F1, tire_tab: F2,
-                        cell: ti.f32, ox: ti.f32, oy: ti.f32, dt: ti.f32, n_steps: ti.i32):
+    def sim_step_kernel(
+        # parameters (static): car_p (N, CAR_P), wheel_p (N, 4, WHEEL_P); sim_idx (M,) the sim cars,
+        # sim_p (M, SIM_P), simw_p (M, 4, SIMW_P); tire_tab the Magic Formula per surface
+        car_p: F2, wheel_p: F3, sim_idx: I1, sim_p: F2, simw_p: F3, tire_tab: F2,
+        # inputs: ctrl (N, CTRL), held for the launch
+        ctrl: F2,
+        # state in/out: body (N, BODY), wheel_s (N, 4, WHEEL_S), flags (N,), sim_s (M, SIM_S)
+        body: F2, wheel_s: F3, flags: I1, sim_s: F2,
+        # outputs of the last step: wheel_o (N, 4, WHEEL_O), sim_o (M, SIM_O), simw_o (M, 4, SIMW_O)
+        wheel_o: F3, sim_o: F2, simw_o: F3,
+        # terrain: heights (nx, ny) [m], surface ids (nx, ny), friction per surface; cell [m], origin [m]
+        heights: F2, surfaces: I2, surf_mu: F1, cell: ti.f32, ox: ti.f32, oy: ti.f32,
+        # the launch: step [s], number of steps
+        dt: ti.f32, n_steps: ti.i32,
+    ):
         x_max = ox + (heights.shape[0] - 1) * cell
         y_max = oy + (heights.shape[1] - 1) * cell
         m = sim_idx.shape[0]
@@ -436,7 +482,7 @@ def _sim_step_kernel(lanes: int, serial: bool):
                 live = valid & ((fl & L.FROZEN) == 0)
                 if any_lane(live):
                     # The cars' dynamic state and outputs live in local arrays during the launch (as the
-                    # classic kernel's, step.py), copied in for every lane and out for the valid ones.
+                    # classic kernel's), copied in for every lane and out for the valid ones.
                     wo = ti.Matrix.zero(ti.f32, 4 * L.WHEEL_O, lanes)
                     ws = ti.Matrix.zero(ti.f32, 4 * L.WHEEL_S, lanes)
                     swo = ti.Matrix.zero(ti.f32, 4 * L.SIMW_O, lanes)
@@ -448,34 +494,14 @@ def _sim_step_kernel(lanes: int, serial: bool):
                     copy_wheels(swo, simw_o, k, every, L.SIMW_O)
                     copy_car(ss, sim_s, k, every, L.SIM_S)
                     copy_car(so, sim_o, k, every, L.SIM_O)
-                    pos, q, vel, omega = load_body(body, c)
-                    # The controls hold for the whole launch: the steered wheels' direction is computed once.
-                    steer = load(ctrl, c, L.STEER) * load(car_p, c, L.MAX_STEER)
-                    heading = vec3(ti.cos(steer), ti.sin(steer), zeros(steer))
-                    for _ in range(n_steps):
-                        live, fl = leave_terrain(live, fl, pos, ox, oy, x_max, y_max)
-                        if not any_lane(live):
-                            break
-                        r = quat_to_matrix(q)
-                        fresh = (fl & L.PLACED) != 0
-                        f_s, t_s = suspension_stage(c, k, live, wheel_p, ws, wo, sim_p, heights, surfaces, cell, ox,
-                                                    oy, pos, r, heading, fresh, dt)
-                        f_a, t_a = aero_stage(c, k, car_p, wheel_p, sim_p, r, vel)
-                        f_t, t_t = tire_stage(c, k, live, car_p, wheel_p, ws, wo, ctrl, sim_p, simw_p, ss, so, swo,
-                                              tire_tab, pos, r, vel, omega, f_s + f_a, steer, heading, dt)
-                        f_b, t_b = chassis_contact(c, car_p, heights, surfaces, surf_mu, cell, ox, oy, pos, r, vel,
-                                                   omega, dt)
-                        pos, q, vel, omega, fl, bad = body_step(c, live, car_p, fl, wo, pos, q, r, vel, omega,
-                                                                f_s + f_a + f_t + f_b, t_s + t_a + t_t + t_b, dt)
-                        if any_lane(bad):
-                            clear_non_finite_sim(so, swo, k, bad)
-                        live &= bad == 0
+                    fl = sim_step_group(c, k, valid, live, fl, car_p, wheel_p, sim_p, simw_p, ctrl, body, ws, ss,
+                                        wo, so, swo, heights, surfaces, surf_mu, tire_tab, cell, ox, oy, x_max,
+                                        y_max, dt, n_steps)
                     copy_wheels(wheel_o, wo, c, valid, L.WHEEL_O)
                     copy_wheels(wheel_s, ws, c, valid, L.WHEEL_S)
                     copy_wheels(simw_o, swo, k, valid, L.SIMW_O)
                     copy_car(sim_s, ss, k, valid, L.SIM_S)
                     copy_car(sim_o, so, k, valid, L.SIM_O)
-                    store_body(body, c, valid, pos, q, vel, omega)
                     store_flags(flags, c, valid, fl)
 
     return sim_step_kernel

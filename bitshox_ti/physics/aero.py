@@ -4,7 +4,7 @@ and the tires' rolling resistance.
 Drag F = −½·ρ·C_d·A·|v|·v at the centre of mass; downforce ½·ρ·C_L·A·v_x² along the body's −Z,
 split between the axles (``downforce_front``), v_x the body's forward speed; ρ = AIR_DENSITY.
 Rolling resistance: a torque c_rr·F_z·r against each wheel's spin (c_rr per surface,
-surfaces.ROLLING_RESISTANCE), applied as Coulomb friction like the brakes (pacejka.wheel_spin)
+surfaces.ROLLING_RESISTANCE), applied as Coulomb friction like the brakes (pacejka.wheel_step)
 so that a car at rest feels none.
 """
 

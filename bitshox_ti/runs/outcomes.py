@@ -16,7 +16,7 @@
 
 A run's summary figures (:func:`aggregates`, :func:`per_preset`) are computed from the per-car
 records as written (``Outcomes.records``), so that they can be recomputed exactly from the records
-of a summary, e.g. of the shards of one run merged (``bitshox_ti.runs.shard.merge_summaries``).
+of a summary, e.g. of the shards of one run merged (``bitshox_ti.runs.summary.merge_summaries``).
 """
 
 from __future__ import annotations

@@ -59,6 +59,51 @@ def run_facts(stage, specs, names, seed, seconds, dt, laps, driver, record_hz, t
             "control_hz": driver.control_hz, "record_hz": record_hz, "track": list(track), "shards": shards}
 
 
+def _shard_part(src: str, s: dict) -> tuple[Shard, str, dict]:
+    """(shard, source, summary) of one shard's summary, checked to hold its block of cars."""
+    shard = s.get("shard")
+    if not isinstance(shard, dict):
+        raise ValueError(f"{src}: not a shard's summary (it was run without --shard)")
+    try:
+        sh = Shard(shard["index"], shard["count"], shard["field_cars"])
+    except (KeyError, TypeError):
+        raise ValueError(f"{src}: damaged shard entry {shard!r}") from None
+    except ValueError as e:
+        raise ValueError(f"{src}: {e}") from None
+    cars = [c.get("car") if isinstance(c, dict) else None for c in s.get("car_results", [])]
+    if shard.get("first_car") != sh.first or cars != list(sh.range) or s.get("cars") != sh.size:
+        raise ValueError(f"{src}: shard {sh.index}/{sh.count} of {sh.cars} cars should hold cars "
+                         f"{sh.first}-{sh.stop - 1}; its car_results do not")
+    return sh, src, s
+
+
+def _check_one_run(parts: list[tuple[Shard, str, dict]]) -> None:
+    """ValueError unless the parts are all the shards of one run, each once."""
+    ref_sh, ref_src, ref = parts[0]
+    for sh, src, s in parts[1:]:
+        if (sh.count, sh.cars) != (ref_sh.count, ref_sh.cars):
+            raise ValueError(f"{src}: shard of {sh.count} shards of {sh.cars} cars; {ref_src} is of "
+                             f"{ref_sh.count} shards of {ref_sh.cars} cars: not the same run")
+        for key in _SAME:
+            if s.get(key) != ref.get(key):
+                raise ValueError(f"{src}: {key} {s.get(key)!r} differs from {ref_src}'s {ref.get(key)!r}: "
+                                 f"not shards of the same run")
+    ids = {s.get("recording_id"): src for _, src, s in parts if s.get("recording_id") is not None}
+    if len(ids) > 1:
+        (a, src_a), (b, src_b) = list(ids.items())[:2]
+        raise ValueError(f"{src_b}: recording id {b!r} differs from {src_a}'s {a!r}: not shards of the same run "
+                         f"(their recordings would not merge into one)")
+    seen: dict[int, str] = {}
+    for sh, src, _ in parts:
+        if sh.index in seen:
+            raise ValueError(f"{src}: shard {sh.index}/{sh.count} given twice (also {seen[sh.index]})")
+        seen[sh.index] = src
+    missing = [k for k in range(ref_sh.count) if k not in seen]
+    if missing:
+        raise ValueError(f"shard{'s' if len(missing) > 1 else ''} {', '.join(f'{k}/{ref_sh.count}' for k in missing)} "
+                         f"missing: all {ref_sh.count} shards' summaries are needed")
+
+
 # Facts of the run every shard's summary must agree on (stage, field, driver, times, version).
 _SAME = ("schema", "bitshox_version", "stage", "seed", "driver", "dt_s", "physics_hz", "control_hz",
          "requested_seconds")
@@ -93,46 +138,13 @@ def merge_summaries(summaries: Sequence[dict], sources: Sequence[str] | None = N
         raise ValueError("merge_summaries: one source name per summary")
     if not summaries:
         raise ValueError("merge_summaries: no summaries given")
-    parts = []
-    for src, s in zip(sources, summaries):
-        shard = s.get("shard")
-        if not isinstance(shard, dict):
-            raise ValueError(f"{src}: not a shard's summary (it was run without --shard)")
-        try:
-            sh = Shard(shard["index"], shard["count"], shard["field_cars"])
-        except (KeyError, TypeError):
-            raise ValueError(f"{src}: damaged shard entry {shard!r}") from None
-        except ValueError as e:
-            raise ValueError(f"{src}: {e}") from None
-        cars = [c.get("car") if isinstance(c, dict) else None for c in s.get("car_results", [])]
-        if shard.get("first_car") != sh.first or cars != list(sh.range) or s.get("cars") != sh.size:
-            raise ValueError(f"{src}: shard {sh.index}/{sh.count} of {sh.cars} cars should hold cars "
-                             f"{sh.first}-{sh.stop - 1}; its car_results do not")
-        parts.append((sh, src, s))
-    ref_sh, ref_src, ref = parts[0]
-    for sh, src, s in parts[1:]:
-        if (sh.count, sh.cars) != (ref_sh.count, ref_sh.cars):
-            raise ValueError(f"{src}: shard of {sh.count} shards of {sh.cars} cars; {ref_src} is of "
-                             f"{ref_sh.count} shards of {ref_sh.cars} cars: not the same run")
-        for key in _SAME:
-            if s.get(key) != ref.get(key):
-                raise ValueError(f"{src}: {key} {s.get(key)!r} differs from {ref_src}'s {ref.get(key)!r}: "
-                                 f"not shards of the same run")
-    ids = {s.get("recording_id"): src for _, src, s in parts if s.get("recording_id") is not None}
-    if len(ids) > 1:
-        (a, src_a), (b, src_b) = list(ids.items())[:2]
-        raise ValueError(f"{src_b}: recording id {b!r} differs from {src_a}'s {a!r}: not shards of the same run "
-                         f"(their recordings would not merge into one)")
-    seen: dict[int, str] = {}
-    for sh, src, _ in parts:
-        if sh.index in seen:
-            raise ValueError(f"{src}: shard {sh.index}/{sh.count} given twice (also {seen[sh.index]})")
-        seen[sh.index] = src
-    missing = [k for k in range(ref_sh.count) if k not in seen]
-    if missing:
-        raise ValueError(f"shard{'s' if len(missing) > 1 else ''} {', '.join(f'{k}/{ref_sh.count}' for k in missing)} "
-                         f"missing: all {ref_sh.count} shards' summaries are needed")
-    parts.sort(key=lambda p: p[0].index)
+    parts = [_shard_part(src, s) for src, s in zip(sources, summaries)]
+    _check_one_run(parts)
+    return _merged(sorted(parts, key=lambda p: p[0].index), ref=parts[0][2])
+
+
+def _merged(parts: list[tuple[Shard, str, dict]], ref: dict) -> dict:
+    """The whole run's summary from its shards' (in shard order), keys in ``ref``'s order."""
     records = [c for _, _, s in parts for c in s["car_results"]]
     names = [c["preset"] for c in records]
     sim = max(s["sim_seconds"] for _, _, s in parts)
