@@ -34,7 +34,7 @@ MOVED: dict[str, tuple[str, ...]] = {
     "step": ("kernels.classic", "kernels.launch"),
     "step_sim": ("kernels.sim", "kernels.launch"),
     "stage": ("world.stage", "world.route", "world.build", "world.checks"),
-    "telemetry": ("outputs.telemetry",),
+    "telemetry": ("outputs.telemetry", "outputs.scene", "outputs.columns", "outputs.blueprint", "outputs.names"),
     "run": ("runs.run", "runs.checkpoint", "runs.start", "runs.summary", "base.files"),
     "drivers": ("runs.drivers",),
     "outcomes": ("runs.outcomes",),

@@ -1,1 +1,1 @@
-"""What a run leaves for review: telemetry (Rerun recordings)."""
+"""What a run leaves for review: Rerun recordings (telemetry: the Recording; scene, columns, blueprint, names)."""

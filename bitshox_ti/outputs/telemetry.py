@@ -4,11 +4,12 @@ A :class:`Recording` logs the static scene when it is made, then one frame per
 :meth:`Recording.log`, and stores a default blueprint, so that ``rerun FILE`` opens on a 3D view,
 the tracked cars' plots, the fleet plots and the event log.
 
-Writing: everything per frame is buffered in memory as copies of the fleet's float32 buffers and
-written with ``send_columns`` in batches (one row per logged frame, all derived values computed per
-batch): the fleet's boxes and wheels every ``SCENE_FLUSH_BYTES`` (4 MiB) of them or ``FLUSH_EVERY``
-(64) frames, whichever comes first, the tracked cars and fleet series every ``FLUSH_EVERY`` frames,
-and whatever is left at ``close``. Rerun's file sink streams each batch to disk, so memory stays
+Writing: everything per frame is buffered in memory as float32 copies of the fields it records (read
+by name from ``fleet.view``, ``bitshox_ti.state.FleetView``) and written with ``send_columns`` in
+batches (one row per logged frame, all derived values computed per batch): the fleet's boxes and
+wheels every ``SCENE_FLUSH_BYTES`` (4 MiB) of them or ``FLUSH_EVERY`` (64) frames, whichever comes
+first, the tracked cars and fleet series every ``FLUSH_EVERY`` frames, and whatever is left at
+``close``. Rerun's file sink streams each batch to disk, so memory stays
 bounded on long runs (a few MiB of buffers, plus Rerun's per-chunk index until the file is closed).
 A process killed before ``close`` leaves a file without Rerun's footer: it still holds every
 batch written (``RrdReader(path).stream()`` and the viewer read it), but ``rerun rrd verify`` and
@@ -68,7 +69,8 @@ Entity layout (*static* = logged once, for all times; *frame* = every :meth:`Rec
   - ``surface``: 4 series, the surface id under each wheel (−1 in the air), drawn as steps.
 
   Tracked sim-model cars (``model = "sim"``) have these too (classic cars' recordings have none of
-  them), from the kernel's outputs of the last step (``FleetState``'s sim fields) and the controls:
+  them), from the kernel's outputs of the last step (``fleet.view``'s sim fields, which mean what
+``FleetState``'s do) and the controls:
 
   - ``engine_rpm`` [rpm]; ``clutch``: engagement in [0, 1]; ``handbrake``: the control in [0, 1];
   - ``gear``: 2 series, drawn as steps: ``engaged`` (−1 reverse, 0 neutral or shifting, 1..n) and
@@ -98,11 +100,16 @@ slip angle, longitudinal and lateral tire force, three panels a row), and below 
 on ``sim_time``. The fleet-series panels are those of the ``fleet_series`` given with the first
 frame (the file is opened, with the blueprint, at the first ``log``); a series first given later is
 recorded but has no panel of its own.
+
+Modules: this one (the :class:`Recording`: options, frames, events, closing) uses ``scene`` (the
+static scene: ``terrain_mesh``, ``route_geometry``, ``box_centers``), ``columns`` (the frame
+buffers and their batches), ``blueprint`` (the default layout) and ``names`` (wheel, force and series
+names); the constants named above, ``SERIES``, ``SIM_SERIES``, ``terrain_mesh``, ``route_geometry`` and
+``box_centers`` are importable from here (``__all__``).
 """
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -112,150 +119,32 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from ..base import quat
 from ..fleet import Fleet
-from ..model.surfaces import COLOR
 from ..model.terrain import Terrain
-from ..physics import layout as L
+from ..state import FleetView
+from .blueprint import default_blueprint
+from .columns import FORCE_SCALE, SCENE_BYTES_PER_CAR, FleetFrames, FleetSeries, TrackedFrames, ns
+from .names import SERIES, SIM_SERIES
+from .scene import (
+    MAX_MESH_VERTICES,
+    ROUTE_LIFT,
+    body_boxes,
+    box_centers,
+    log_fleet,
+    log_stage,
+    log_tracked,
+    log_world,
+    route_geometry,
+    terrain_mesh,
+)
 
-WHEELS = ("fl", "fr", "rl", "rr")
-INPUTS = ("throttle", "brake", "steer")
-FORCES = ("suspension", "lateral", "throttle")
-FORCE_SCALE = 1.0 / 5000.0  # [m/N] force arrows: 1 m per 5 kN
-FORCE_COLORS = {"suspension": (60, 200, 80), "lateral": (230, 60, 50), "throttle": (60, 120, 240)}
-MAX_MESH_VERTICES = 250_000  # terrain meshes over this are decimated by striding the grid
-MAX_ROUTE_POINTS = 100_000  # resampled route points per strip, at most
-ROUTE_LIFT = 0.05  # [m] route lines drawn this far above the terrain
+__all__ = ["FLUSH_EVERY", "FORCE_SCALE", "LEVELS", "MAX_MESH_VERTICES", "ROUTE_LIFT", "SCENE_FLUSH_BYTES", "SERIES",
+           "SIM_SERIES", "Recording", "box_centers", "route_geometry", "terrain_mesh"]
+
 FLUSH_EVERY = 64  # frames buffered (at most) between send_columns batches
 SCENE_FLUSH_BYTES = 4 << 20  # the fleet's boxes and wheels are also written once this much is buffered
-SCENE_BYTES_PER_CAR = 4 * (7 + 4 * 3)  # float32 position, quaternion and 4 wheel centres per frame
-TRACK_COLOR = (255, 220, 0)  # tracked cars' wireframe boxes
-AXLE_FROM_Z = (-math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5))  # −90° about X: a cylinder's Z axis onto Y
-SERIES = ("speed", "inputs", "compression", "suspension_force", "lateral_force", "surface")  # telemetry/car_<i>/…
-SIM_SERIES = ("engine_rpm", "gear", "clutch", "handbrake", "slip_ratio", "slip_angle", "tire_force_long",
-              "tire_force_lat")  # telemetry/car_<i>/…, tracked sim-model cars only
-SIM_WHEEL_SERIES = {"slip_ratio": L.SLIP_RATIO, "slip_angle": L.SLIP_ANGLE, "tire_force_long": L.F_LONG,
-                    "tire_force_lat": L.F_LAT}  # per-wheel series: their simw_o columns
 LEVELS = ("TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
-assert L.QUAT == L.POS + 3  # the pose (position, quaternion) is one 7-column slice of the body buffer
 _SERIES_NAME = re.compile(r"^[A-Za-z0-9_.\-]+(/[A-Za-z0-9_.\-]+)*$")
-
-
-def _grid_stride(nx: int, ny: int, max_vertices: int) -> tuple[int, np.ndarray, np.ndarray]:
-    """The smallest stride k whose strided grid (every k-th row/column plus the last) fits."""
-    k = max(1, int(math.sqrt(nx * ny / max_vertices)))
-    while True:
-        ix = np.unique(np.append(np.arange(0, nx, k), nx - 1))
-        iy = np.unique(np.append(np.arange(0, ny, k), ny - 1))
-        if len(ix) * len(iy) <= max_vertices or (len(ix) <= 2 and len(iy) <= 2):
-            return k, ix, iy
-        k += 1
-
-
-def terrain_mesh(terrain: Terrain, max_vertices: int = MAX_MESH_VERTICES) -> rr.Mesh3D:
-    """The heightfield's triangulation (diagonal (i, j)–(i+1, j+1)) as a Rerun mesh, coloured by
-    surface. A grid over ``max_vertices`` points keeps every k-th row and column (and the last
-    ones), the smallest k that fits; smaller grids are exact (one vertex per grid point)."""
-    nx, ny = terrain.shape
-    _, ix, iy = _grid_stride(nx, ny, max_vertices)
-    ox, oy = terrain.origin
-    x = ox + ix * terrain.cell
-    y = oy + iy * terrain.cell
-    h = terrain.heights[np.ix_(ix, iy)].astype(np.float64)
-    gx, gy = np.meshgrid(x, y, indexing="ij")
-    vertices = np.stack([gx, gy, h], -1).reshape(-1, 3).astype(np.float32)
-    mx, my = len(ix), len(iy)
-    hx, hy = np.gradient(h, x, y)
-    normals = np.stack([-hx, -hy, np.ones_like(h)], -1)
-    normals = (normals / np.linalg.norm(normals, axis=-1, keepdims=True)).reshape(-1, 3).astype(np.float32)
-    idx = np.arange(mx * my, dtype=np.uint32).reshape(mx, my)
-    v00, v10, v01, v11 = idx[:-1, :-1], idx[1:, :-1], idx[:-1, 1:], idx[1:, 1:]
-    lower = np.stack([v00, v10, v11], -1).reshape(-1, 3)
-    upper = np.stack([v00, v11, v01], -1).reshape(-1, 3)
-    colors = COLOR[terrain.surfaces[np.ix_(ix, iy)].reshape(-1)]
-    return rr.Mesh3D(vertex_positions=vertices, triangle_indices=np.concatenate([lower, upper]),
-                     vertex_normals=normals, vertex_colors=colors)
-
-
-def box_centers(position: np.ndarray, orientation: np.ndarray, box_center: np.ndarray) -> np.ndarray:
-    """(..., 3) [m] world body-box centres: position + rotate(orientation, box_center), the
-    quaternions (x, y, z, w); broadcasts, computes in the inputs' precision."""
-    x, y, z, w = (orientation[..., k] for k in range(4))
-    cx, cy, cz = (box_center[..., k] for k in range(3))
-    tx, ty, tz = 2 * (y * cz - z * cy), 2 * (z * cx - x * cz), 2 * (x * cy - y * cx)  # t = 2 u × c
-    return position + np.stack([cx + w * tx + (y * tz - z * ty),  # c + w t + u × t
-                                cy + w * ty + (z * tx - x * tz),
-                                cz + w * tz + (x * ty - y * tx)], axis=-1)
-
-
-def _hex_rgb(color: str) -> tuple[int, int, int]:
-    return int(color[1:3], 16), int(color[3:5], 16), int(color[5:7], 16)
-
-
-def _ground(terrain: Terrain, xy: np.ndarray) -> np.ndarray:
-    """Terrain height under points (…, 2), points off the grid taking the nearest edge's height."""
-    (x0, x1), (y0, y1) = terrain.extent
-    return terrain.height(np.clip(xy[..., 0], x0, x1), np.clip(xy[..., 1], y0, y1))
-
-
-def route_geometry(route: Any, terrain: Terrain, start_s: float = 0.0,
-                   finish_s: float | None = None) -> dict[str, Any]:
-    """Centreline, left and right edges (each (K, 3) [m], lifted ``ROUTE_LIFT`` above the terrain)
-    and the start/finish marker positions and cross-road lines of a route (``.points`` (M, 2),
-    ``.width``, ``.closed``). The polyline is resampled so that no segment is longer than one
-    terrain cell (the lines follow the ground), with at most ``MAX_ROUTE_POINTS`` points.
-    Markers: at arc length ``start_s`` and ``finish_s`` (default the route's end) along the
-    polyline; a closed route has one, the start/finish line, at ``start_s``."""
-    pts = np.asarray(route.points, dtype=np.float64).reshape(-1, 2)
-    closed = bool(route.closed)
-    width = float(route.width)
-    keep = np.ones(len(pts), bool)
-    keep[1:] = np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9  # drop repeated points
-    pts = pts[keep]
-    if closed and len(pts) > 2 and np.linalg.norm(pts[-1] - pts[0]) <= 1e-9:
-        pts = pts[:-1]
-    if len(pts) < 2:
-        raise ValueError(f"stage.route: needs at least 2 distinct points, got {len(pts)}")
-    poly = np.vstack([pts, pts[:1]]) if closed else pts
-    seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
-    spacing = max(terrain.cell, seg.sum() / MAX_ROUTE_POINTS)
-    pieces = np.maximum(1, np.ceil(seg / spacing).astype(int))
-    t = np.concatenate([np.arange(p) / p for p in pieces])
-    start = np.repeat(np.arange(len(seg)), pieces)
-    line = poly[start] + t[:, None] * (poly[start + 1] - poly[start])
-    line = np.vstack([line, poly[-1:]])  # closed: ends where it began
-    # Tangents by central differences (wrapping around a closed route), left normals from them.
-    if closed:
-        ring = line[:-1]
-        tangent = np.roll(ring, -1, axis=0) - np.roll(ring, 1, axis=0)
-        tangent = np.vstack([tangent, tangent[:1]])
-    else:
-        tangent = np.gradient(line, axis=0)
-    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
-    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
-    half = width / 2
-
-    def lift(xy):
-        return np.column_stack([xy, _ground(terrain, xy) + ROUTE_LIFT])
-
-    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))])
-    at = [start_s] if closed else [start_s, cum[-1] if finish_s is None else finish_s]
-    at = np.clip(np.mod(at, cum[-1]) if closed else np.asarray(at, dtype=np.float64), 0.0, cum[-1])
-    seg_of = np.clip(np.searchsorted(cum, at, side="right") - 1, 0, len(line) - 2)
-    where = np.stack([np.interp(at, cum, line[:, 0]), np.interp(at, cum, line[:, 1])], axis=1)
-    along = line[seg_of + 1] - line[seg_of]
-    along /= np.maximum(np.linalg.norm(along, axis=1, keepdims=True), 1e-12)
-    side = np.stack([-along[:, 1], along[:, 0]], axis=1) * half
-    n_across = max(2, int(np.ceil(width / terrain.cell)) + 1)
-    across = [lift(np.linspace(p + d, p - d, n_across)) for p, d in zip(where, side)]
-    return {
-        "centerline": lift(line),
-        "left": lift(line + normal * half),
-        "right": lift(line - normal * half),
-        "markers": lift(where),
-        "marker_labels": ["start/finish"] if closed else ["start", "finish"],
-        "marker_lines": across,
-    }
 
 
 class Recording:
@@ -280,19 +169,25 @@ class Recording:
                  class_names: Sequence[str] | None = None, application_id: str = "bitshox",
                  live: Any = None, flush_every: int | None = None, blueprint: rrb.Blueprint | None = None,
                  recording_id: str | None = None, shard: Any = None, field_specs: Sequence[Any] | None = None):
-        n = fleet.n_cars
-        if shard is None:
-            field_specs, field_n, first = fleet.specs, n, 0
-        else:
-            if shard.size != n:
-                raise ValueError(f"shard {shard.index}/{shard.count}: {shard.size} cars, the fleet has {n}")
-            if field_specs is None or len(field_specs) != shard.cars:
-                got = "none" if field_specs is None else len(field_specs)
-                raise ValueError(f"field_specs: a shard's recording needs one spec per car of the field "
-                                 f"({shard.cars}), got {got}")
-            field_n, first = shard.cars, shard.first
-        self._first = first  # global index of the fleet's car 0
+        field_specs, field_n, self._first = _field(fleet, shard, field_specs)  # _first: the run's index of car 0
         self._part = "" if shard is None else f"/{shard.name}"  # keeps shards' fleet-wide entities apart
+        self._set_output(path, live, flush_every, blueprint)
+        self.n_cars = fleet.n_cars
+        self.stage = stage
+        self._set_cars(track, class_names, field_specs, field_n)
+        half, box_center = body_boxes(fleet.specs)
+        self._set_buffers(fleet, box_center)
+        terrain = stage.terrain if stage is not None else fleet.terrain
+        # The route before the file is made, so that a bad route leaves none.
+        route = None if stage is None else _route(stage, terrain, field_n)
+        self._open(application_id, recording_id)
+        self._log_scene(fleet, terrain, route, half, box_center)
+
+    # -- making -------------------------------------------------------------------------------
+
+    def _set_output(self, path: str | Path | None, live: Any, flush_every: int | None,
+                    blueprint: rrb.Blueprint | None) -> None:
+        """Where the stream goes (the file, live sinks), how often it is written, its layout."""
         self._live = [] if live is None else list(live) if isinstance(live, (list, tuple)) else [live]
         if path is None and not self._live:
             raise ValueError("Recording: path=None needs live sinks (live=...) to write to")
@@ -302,13 +197,13 @@ class Recording:
         self._flush_every = flush_every  # None: the module's FLUSH_EVERY
         self._custom_blueprint = blueprint
         self.path = None if path is None else Path(path)
-        self.n_cars = n
-        self.stage = stage
+
+    def _set_cars(self, track: Iterable[int], class_names: Sequence[str] | None, field_specs: Sequence[Any],
+                  field_n: int) -> None:
+        """The tracked cars and the car classes (those of the whole field, for a shard's recording)."""
+        n, first = self.n_cars, self._first
         track_ids = _track_list(track, field_n)  # global indices: the blueprint has a tab for each
         self.track = [i - first for i in track_ids if first <= i < first + n]  # this fleet's, recorded here
-        # Tracked sim cars: their rows in the fleet's sim buffers (sim_idx is in fleet order).
-        self._sim_track = [j for j, i in enumerate(self.track) if fleet.flags[i] & L.SIM]
-        self._sim_rows = np.searchsorted(fleet.sim_idx, [self.track[j] for j in self._sim_track]).astype(np.int64)
         if class_names is None:
             class_names = [s.name for s in field_specs]
         elif isinstance(class_names, str) or len(class_names) != field_n:
@@ -320,31 +215,23 @@ class Recording:
         self.classes = list(dict.fromkeys(field_names))  # class id k ↔ self.classes[k] (the whole field's)
         class_of = {name: k for k, name in enumerate(self.classes)}
         self.class_ids = np.array([class_of[c] for c in self.class_names], np.uint16)
-        specs = fleet.specs
-        car_colors = np.array([_hex_rgb(s.color) for s in specs], np.uint8)
-        class_colors = [_hex_rgb(field_specs[field_names.index(c)].color) for c in self.classes]
-        self._box_center = np.array([(-s.com_offset, 0.0, s.body_height / 2 - s.com_height) for s in specs])
-        self._box_center32 = self._box_center.astype(np.float32)
-        half = np.array([(s.body_length / 2, s.body_width / 2, s.body_height / 2) for s in specs], np.float32)
-        radii = np.array([[s.tire_radius_front] * 2 + [s.tire_radius_rear] * 2 for s in specs], np.float32)
+        self._class_specs = [field_specs[field_names.index(c)] for c in self.classes]  # their colours
 
+    def _set_buffers(self, fleet: Fleet, box_center: np.ndarray) -> None:
+        """The frame buffers, and the counters and times the frames and events read."""
         self._closed = False
         self._frames = 0
         self._fleet_names: list[str] = []
-        self._scene_buf = _ColumnBuffer()  # fleet boxes and wheels, flushed by size (SCENE_FLUSH_BYTES)
-        self._scene_frames = max(1, min(self._batch(), SCENE_FLUSH_BYTES // (n * SCENE_BYTES_PER_CAR)))
-        self._tracked_buf = _ColumnBuffer()
-        self._fleet_buf: dict[str, _ColumnBuffer] = {}
+        self._scene_buf = FleetFrames(f"world/fleet{self._part}", box_center)  # flushed by size too
+        self._scene_frames = max(1, min(self._batch(), SCENE_FLUSH_BYTES // (self.n_cars * SCENE_BYTES_PER_CAR)))
+        self._tracked_buf = TrackedFrames(fleet.view, self.track, self._first)
+        self._fleet_buf = FleetSeries(self._part)
         self._fleet = fleet  # events are stamped with its current time
         self._time, self._step = float(fleet.time), int(fleet.steps)
         self._steps_are_physics = True  # log's step has been fleet.steps so far
 
-        terrain = stage.terrain if stage is not None else fleet.terrain
-        route = None
-        if stage is not None:  # before the file is made, so that a bad route leaves none
-            start = stage.start_s(field_n) if callable(getattr(stage, "start_s", None)) else 0.0
-            route = route_geometry(stage.route, terrain, float(start), getattr(stage, "finish_s", None))
-
+    def _open(self, application_id: str, recording_id: str | None) -> None:
+        """The Rerun stream, its file sink not attached yet."""
         # Live: Rerun's low-latency batching (8 ms rather than 200 ms) for what goes through stream.log.
         self.stream = rr.RecordingStream(application_id, recording_id=recording_id,
                                          batcher_config=rr.ChunkBatcherConfig.LOW_LATENCY() if self._live else None)
@@ -355,102 +242,20 @@ class Recording:
         # names are known; until then Rerun buffers the static scene in memory.
         self._saved = False
         self._set_time()
+
+    def _log_scene(self, fleet: Fleet, terrain: Terrain, route: dict[str, Any] | None, half: np.ndarray,
+                   box_center: np.ndarray) -> None:
+        """The static scene (see ``scene``): the world, the stage, the fleet, the tracked cars."""
         log = self.stream.log
-        log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        log("world", rr.AnnotationContext([
-            rr.AnnotationInfo(id=k, label=name, color=class_colors[k])
-            for k, name in enumerate(self.classes)]), static=True)
-        log("world/terrain", terrain_mesh(terrain), static=True)
+        log_world(log, terrain, self.classes, self._class_specs)
         if route is not None:
-            self._log_stage(str(stage.name), route)
-        log(f"world/fleet{self._part}/bodies", rr.Boxes3D.from_fields(
-            half_sizes=half, colors=car_colors, class_ids=self.class_ids,
-            fill_mode=rr.components.FillMode.Solid), static=True)
-        log(f"world/fleet{self._part}/wheels", rr.Points3D.from_fields(
-            radii=radii.reshape(-1), colors=np.array([25, 25, 25], np.uint8),
-            class_ids=np.repeat(self.class_ids, 4)), static=True)
+            log_stage(log, str(self.stage.name), route)
+        log_fleet(log, f"world/fleet{self._part}", fleet.specs, self.class_ids, half)
+        sim = fleet.view.sim
         for i in self.track:
-            g = first + i  # the car's index in the run: its name in the recording
-            log(f"world/tracked/car_{g}/box", rr.Boxes3D(
-                half_sizes=[half[i]], centers=[self._box_center[i].astype(np.float32)], colors=[TRACK_COLOR],
-                radii=0.03, labels=[f"car {g} ({self.class_names[i]})"], show_labels=True,
-                fill_mode=rr.components.FillMode.MajorWireframe), static=True)
-            spec = fleet.specs[i]
-            for w, wheel in enumerate(WHEELS):
-                axle = "front" if w < 2 else "rear"
-                log(f"world/tracked/car_{g}/wheel_{wheel}/tire", rr.Cylinders3D(
-                    lengths=[spec.axle("tire_width", axle)], radii=[spec.axle("tire_radius", axle)],
-                    quaternions=[AXLE_FROM_Z], colors=[(30, 30, 30)], fill_mode=rr.components.FillMode.Solid),
-                    static=True)
-            for kind in FORCES:
-                log(f"world/forces/car_{g}/{kind}", rr.Arrows3D.from_fields(
-                    colors=np.array([FORCE_COLORS[kind]], np.uint8), radii=0.03), static=True)
-            base = f"telemetry/car_{g}"
-            log(f"{base}/speed", rr.SeriesLines(names="speed"), static=True)
-            log(f"{base}/inputs", rr.SeriesLines(names=list(INPUTS), colors=[(60, 200, 80), (230, 60, 50), (60, 120, 240)]),
-                static=True)
-            for name in ("compression", "suspension_force", "lateral_force"):
-                log(f"{base}/{name}", rr.SeriesLines(names=list(WHEELS)), static=True)
-            log(f"{base}/surface", rr.SeriesLines(names=list(WHEELS),
-                                                  interpolation_mode=rr.components.InterpolationMode.StepAfter),
-                static=True)
-            if fleet.flags[i] & L.SIM:
-                log(f"{base}/engine_rpm", rr.SeriesLines(names="rpm"), static=True)
-                log(f"{base}/gear", rr.SeriesLines(names=["engaged", "requested"],
-                                                   interpolation_mode=rr.components.InterpolationMode.StepAfter),
-                    static=True)
-                log(f"{base}/clutch", rr.SeriesLines(names="clutch"), static=True)
-                log(f"{base}/handbrake", rr.SeriesLines(names="handbrake", colors=[(230, 60, 50)]), static=True)
-                for name in SIM_WHEEL_SERIES:
-                    log(f"{base}/{name}", rr.SeriesLines(names=list(WHEELS)), static=True)
-
-    # -- static scene -------------------------------------------------------------------------
-
-    def _log_stage(self, name: str, g: dict[str, Any]) -> None:
-        log = self.stream.log
-        log("world/stage/centerline", rr.LineStrips3D([g["centerline"].astype(np.float32)], radii=0.15,
-                                                      colors=[(255, 255, 255)], labels=[name]), static=True)
-        log("world/stage/edges", rr.LineStrips3D([g["left"].astype(np.float32), g["right"].astype(np.float32)],
-                                                 radii=0.1, colors=[(255, 200, 40)],
-                                                 labels=["left edge", "right edge"], show_labels=False), static=True)
-        log("world/stage/markers", rr.Points3D(g["markers"].astype(np.float32) + np.float32([0, 0, 1.0]), radii=0.6,
-                                               colors=[(40, 220, 60), (230, 40, 40)][:len(g["markers"])],
-                                               labels=g["marker_labels"], show_labels=True), static=True)
-        log("world/stage/marker_lines", rr.LineStrips3D([a.astype(np.float32) for a in g["marker_lines"]], radii=0.3,
-                                                        colors=[(240, 240, 240)]), static=True)
-
-    def _blueprint(self) -> rrb.Blueprint:
-        name = f"stage {self.stage.name}" if self.stage is not None else "fleet"
-        left = rrb.Vertical(rrb.Spatial3DView(origin="world", name=name),
-                            rrb.TextLogView(origin="events", name="events"), row_shares=[4, 1])
-        cars = []
-        for i, class_name, sim in self._track_tabs:  # every tracked car of the run (a shard's file: all shards')
-            base = f"telemetry/car_{i}"
-            views = [
-                rrb.TimeSeriesView(origin=f"{base}/speed", name=f"car {i}: speed [m/s]"),
-                rrb.TimeSeriesView(origin=f"{base}/inputs", name=f"car {i}: throttle, brake, steer"),
-                rrb.TimeSeriesView(origin=f"{base}/compression", name=f"car {i}: compression [m]"),
-                rrb.TimeSeriesView(origin=f"{base}/suspension_force", name=f"car {i}: suspension force [N]"),
-                rrb.TimeSeriesView(origin=f"{base}/lateral_force", name=f"car {i}: lateral force [N]"),
-                rrb.TimeSeriesView(origin=f"{base}/surface", name=f"car {i}: surface id"),
-            ]
-            if sim:
-                views += [
-                    rrb.TimeSeriesView(origin=f"{base}/engine_rpm", name=f"car {i}: engine [rpm]"),
-                    rrb.TimeSeriesView(origin=f"{base}/gear", name=f"car {i}: gear engaged, requested"),
-                    rrb.TimeSeriesView(origin=base, contents=["$origin/clutch", "$origin/handbrake"],
-                                       name=f"car {i}: clutch, handbrake"),
-                    rrb.TimeSeriesView(origin=f"{base}/slip_ratio", name=f"car {i}: slip ratio"),
-                    rrb.TimeSeriesView(origin=f"{base}/slip_angle", name=f"car {i}: slip angle [rad]"),
-                    rrb.TimeSeriesView(origin=f"{base}/tire_force_long", name=f"car {i}: tire force, longitudinal [N]"),
-                    rrb.TimeSeriesView(origin=f"{base}/tire_force_lat", name=f"car {i}: tire force, lateral [N]"),
-                ]
-            cars.append(rrb.Grid(*views, grid_columns=3 if sim else 2, name=f"car {i} ({class_name})"))
-        fleet_views = [rrb.TimeSeriesView(origin=f"fleet/{k}", name=k) for k in self._fleet_names]
-        fleet = rrb.Grid(*(fleet_views or [rrb.TimeSeriesView(origin="fleet", name="fleet")]), name="fleet")
-        right = rrb.Vertical(rrb.Tabs(*cars, name="tracked cars"), fleet, row_shares=[2, 1]) if cars else fleet
-        return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[3, 2]),
-                             rrb.TimePanel(timeline="sim_time"), collapse_panels=False)
+            g = self._first + i  # the car's index in the run: its name in the recording
+            log_tracked(log, g, f"car {g} ({self.class_names[i]})", fleet.specs[i], half[i], box_center[i],
+                        bool(sim[i]))
 
     # -- per frame ----------------------------------------------------------------------------
 
@@ -458,7 +263,8 @@ class Recording:
         return FLUSH_EVERY if self._flush_every is None else self._flush_every
 
     def _save(self) -> None:
-        blueprint = self._custom_blueprint or self._blueprint()
+        title = f"stage {self.stage.name}" if self.stage is not None else "fleet"
+        blueprint = self._custom_blueprint or default_blueprint(title, self._track_tabs, self._fleet_names)
         if self._live:  # the live sinks and the file get one stream (the scene logged so far included)
             sinks = self._live + ([rr.FileSink(str(self.path))] if self.path is not None else [])
             self.stream.set_sinks(*sinks)
@@ -470,7 +276,7 @@ class Recording:
         self._saved = True
 
     def _set_time(self) -> None:
-        self.stream.set_time("sim_time", duration=_ns(self._time))
+        self.stream.set_time("sim_time", duration=ns(self._time))
         self.stream.set_time("step", sequence=self._step)
 
     def log(self, fleet: Fleet, *, step: int | None = None, controls: Any = None,
@@ -483,38 +289,18 @@ class Recording:
             raise RuntimeError(f"Recording {self.path}: log() after close()")
         if fleet.n_cars != self.n_cars:
             raise ValueError(f"fleet has {fleet.n_cars} cars, the recording {self.n_cars}")
-        t = self.track
-        if controls is None:
-            inputs = fleet.ctrl[t][:, [L.THROTTLE, L.BRAKE, L.STEER]]
-        else:
-            controls = np.asarray(controls, dtype=np.float64)
-            if controls.shape != (self.n_cars, 3):
-                raise ValueError(f"controls: shape {controls.shape}, expected ({self.n_cars}, 3) throttle, brake, steer")
-            inputs = controls[t]
-        series = {}
-        for k, v in (fleet_series or {}).items():
-            if not isinstance(k, str) or not _SERIES_NAME.match(k):
-                raise ValueError(f"fleet_series: name {k!r} must be letters, digits, '_', '-', '.' (parts joined by '/')")
-            series[k] = float(v)
+        view = fleet.view
+        inputs = self._inputs(view, controls)
+        series = _series(fleet_series)
         self._time = float(fleet.time)
         self._step = int(fleet.steps if step is None else step)
         self._steps_are_physics &= self._step == fleet.steps
-        # Per frame only copies of the fleet's own buffers (float32, what state() reads); everything
-        # derived from them is computed per batch, vectorised over the frames, when it is written.
-        body, wheel_o = fleet.body, fleet.wheel_o
-        self._scene_buf.append(self._time, self._step, {
-            "pose": body[:, L.POS:L.POS + 7].copy(),  # position, quaternion (x, y, z, w)
-            "wheels": wheel_o[:, :, L.CENTER:L.CENTER + 3].copy(),
-        })
-        if t:
-            row = {"body": body[t], "wheel": wheel_o[t], "inputs": inputs, "spin": fleet.wheel_s[t][:, :, L.SPIN]}
-            if self._sim_track:
-                rows = self._sim_rows
-                row.update(sim_o=fleet.sim_o[rows], simw_o=fleet.simw_o[rows],
-                           sim_ctrl=fleet.ctrl[[t[j] for j in self._sim_track]][:, [L.HANDBRAKE, L.GEAR]])
-            self._tracked_buf.append(self._time, self._step, row)
-        for k, v in series.items():
-            self._fleet_buf.setdefault(k, _ColumnBuffer()).append(self._time, self._step, {"value": v})
+        # Per frame only float32 copies of the fields recorded (the named views of the fleet's
+        # buffers); everything derived from them is computed per batch, vectorised over the frames.
+        self._scene_buf.add(self._time, self._step, view)
+        if self.track:
+            self._tracked_buf.add(self._time, self._step, view, inputs)
+        self._fleet_buf.add(self._time, self._step, series)
         if not self._saved:
             self._fleet_names = list(series)
             self._save()
@@ -524,6 +310,15 @@ class Recording:
         batch = self._batch()
         if len(self._tracked_buf) >= batch or self._frames % batch == 0:
             self._flush_series()
+
+    def _inputs(self, view: FleetView, controls: Any) -> np.ndarray:
+        """(T, 3) the tracked cars' throttle, brake and steer: of ``controls`` (N, 3), else the fleet's."""
+        if controls is None:
+            return view.controls[self.track, :3]  # the controls' first columns: throttle, brake, steer
+        controls = np.asarray(controls, dtype=np.float64)
+        if controls.shape != (self.n_cars, 3):
+            raise ValueError(f"controls: shape {controls.shape}, expected ({self.n_cars}, 3) throttle, brake, steer")
+        return controls[self.track]
 
     def log_entity(self, entity: str, archetype: Any, *, static: bool = False) -> None:
         """Log any Rerun archetype to ``entity`` at the last frame's time (``sim_time``, ``step``),
@@ -556,69 +351,12 @@ class Recording:
     # -- finishing ----------------------------------------------------------------------------
 
     def _flush_scene(self) -> None:
-        if not self._scene_buf:
-            return
-        indexes, cols = self._scene_buf.take()
-        pose = cols["pose"]  # (frames, N, 7) float32
-        frames, n = pose.shape[:2]
-        # float32, as the state is: the offset's rounding (~1e-7 m) is far below the position's.
-        centers = box_centers(pose[..., :3], pose[..., 3:], self._box_center32)
-        send = self.stream.send_columns
-        send(f"world/fleet{self._part}/bodies", indexes=indexes, columns=rr.Boxes3D.columns(
-            centers=centers.reshape(-1, 3), quaternions=pose[..., 3:].reshape(-1, 4),
-        ).partition(np.full(frames, n)))
-        send(f"world/fleet{self._part}/wheels", indexes=indexes, columns=rr.Points3D.columns(
-            positions=cols["wheels"].reshape(-1, 3)).partition(np.full(frames, 4 * n)))
+        self._scene_buf.write(self.stream.send_columns)
 
     def _flush_series(self) -> None:
         send = self.stream.send_columns
-        if self._tracked_buf:
-            indexes, cols = self._tracked_buf.take()
-            b = cols["body"].astype(np.float64)  # (frames, T, BODY)
-            w = cols["wheel"].astype(np.float64)  # (frames, T, 4, WHEEL_O)
-            frames = len(b)
-            vec = lambda a, col: a[..., col:col + 3]  # noqa: E731
-            values = {
-                "speed": np.linalg.norm(vec(b, L.VEL), axis=-1),
-                "inputs": cols["inputs"].astype(np.float64),
-                "compression": w[..., L.COMPRESSION],
-                "suspension_force": np.linalg.norm(vec(w, L.F_SUSPENSION), axis=-1),
-                "lateral_force": np.linalg.norm(vec(w, L.F_LATERAL), axis=-1),
-                "surface": w[..., L.SURFACE],
-            }
-            arrows = {"suspension": L.F_SUSPENSION, "lateral": L.F_LATERAL, "throttle": L.F_THROTTLE}
-            for j, i in enumerate(self.track):
-                i += self._first  # named by the car's index in the run
-                send(f"world/tracked/car_{i}", indexes=indexes, columns=rr.Transform3D.columns(
-                    translation=cols["body"][:, j, L.POS:L.POS + 3], quaternion=cols["body"][:, j, L.QUAT:L.QUAT + 4]))
-                pos, q_body = b[:, j, None, L.POS:L.POS + 3], b[:, j, None, L.QUAT:L.QUAT + 4]
-                local = quat.rotate(quat.conjugate(q_body), vec(w[:, j], L.CENTER) - pos)  # car frame
-                wheel_q = quat.multiply(quat.about_axis(2, w[:, j, :, L.STEER_ANGLE]), quat.about_axis(1, cols["spin"][:, j]))
-                for k, wheel in enumerate(WHEELS):
-                    send(f"world/tracked/car_{i}/wheel_{wheel}", indexes=indexes, columns=rr.Transform3D.columns(
-                        translation=local[:, k].astype(np.float32), quaternion=wheel_q[:, k].astype(np.float32)))
-                origins = cols["wheel"][:, j, :, L.CENTER:L.CENTER + 3].reshape(-1, 3)
-                for kind in FORCES:
-                    vectors = (vec(w[:, j], arrows[kind]) * FORCE_SCALE).reshape(-1, 3).astype(np.float32)
-                    send(f"world/forces/car_{i}/{kind}", indexes=indexes, columns=rr.Arrows3D.columns(
-                        origins=origins, vectors=vectors).partition(np.full(frames, 4)))
-                for key in SERIES:
-                    send(f"telemetry/car_{i}/{key}", indexes=indexes,
-                         columns=rr.Scalars.columns(scalars=values[key][:, j]))
-            for r, j in enumerate(self._sim_track):
-                base = f"telemetry/car_{self.track[j] + self._first}"
-                so = cols["sim_o"][:, r].astype(np.float64)  # (frames, SIM_O)
-                swo = cols["simw_o"][:, r].astype(np.float64)  # (frames, 4, SIMW_O)
-                ctrl = cols["sim_ctrl"][:, r].astype(np.float64)  # (frames, 2) handbrake, gear request
-                sim_values = {"engine_rpm": so[:, L.RPM], "clutch": so[:, L.CLUTCH], "handbrake": ctrl[:, 0],
-                              "gear": np.stack([so[:, L.GEAR_O], ctrl[:, 1]], axis=1)}
-                sim_values.update({name: swo[:, :, col] for name, col in SIM_WHEEL_SERIES.items()})
-                for key in SIM_SERIES:
-                    send(f"{base}/{key}", indexes=indexes, columns=rr.Scalars.columns(scalars=sim_values[key]))
-        for name, buf in self._fleet_buf.items():
-            if buf:
-                indexes, cols = buf.take()
-                send(f"fleet/{name}{self._part}", indexes=indexes, columns=rr.Scalars.columns(scalars=cols["value"]))
+        self._tracked_buf.write(send)
+        self._fleet_buf.write(send)
 
     def close(self) -> None:
         """Write the buffered time series, flush and finish the file. Idempotent."""
@@ -643,34 +381,35 @@ class Recording:
         self.close()
 
 
-class _ColumnBuffer:
-    """Rows of time series (one per frame) waiting for a ``send_columns`` batch."""
-
-    def __init__(self) -> None:
-        self.times: list[float] = []
-        self.steps: list[int] = []
-        self.rows: dict[str, list[np.ndarray]] = {}
-
-    def __len__(self) -> int:
-        return len(self.times)
-
-    def append(self, time: float, step: int, values: dict[str, np.ndarray]) -> None:
-        self.times.append(time)
-        self.steps.append(step)
-        for k, v in values.items():
-            self.rows.setdefault(k, []).append(v)
-
-    def take(self) -> tuple[list[rr.TimeColumn], dict[str, np.ndarray]]:
-        indexes = [rr.TimeColumn("sim_time", duration=_ns(np.array(self.times))),
-                   rr.TimeColumn("step", sequence=np.array(self.steps, np.int64))]
-        cols = {k: np.array(v) for k, v in self.rows.items()}
-        self.times, self.steps, self.rows = [], [], {}
-        return indexes, cols
+def _field(fleet: Fleet, shard: Any, field_specs: Sequence[Any] | None) -> tuple[Sequence[Any], int, int]:
+    """The field a recording's fleet is part of: (one spec per car, its size, the run's index of the
+    fleet's car 0); a shard's needs ``field_specs`` of the whole field."""
+    n = fleet.n_cars
+    if shard is None:
+        return fleet.specs, n, 0
+    if shard.size != n:
+        raise ValueError(f"shard {shard.index}/{shard.count}: {shard.size} cars, the fleet has {n}")
+    if field_specs is None or len(field_specs) != shard.cars:
+        got = "none" if field_specs is None else len(field_specs)
+        raise ValueError(f"field_specs: a shard's recording needs one spec per car of the field "
+                         f"({shard.cars}), got {got}")
+    return field_specs, shard.cars, shard.first
 
 
-def _ns(seconds: Any) -> np.timedelta64 | np.ndarray:
-    """Seconds as nanosecond durations, rounded (Rerun truncates float seconds: 1.025 → 1.024999999)."""
-    return np.round(np.asarray(seconds, dtype=np.float64) * 1e9).astype("timedelta64[ns]")
+def _route(stage: Any, terrain: Terrain, field_n: int) -> dict[str, Any]:
+    """The stage's road and markers (``route_geometry``), the start line that of ``field_n`` cars."""
+    start = stage.start_s(field_n) if callable(getattr(stage, "start_s", None)) else 0.0
+    return route_geometry(stage.route, terrain, float(start), getattr(stage, "finish_s", None))
+
+
+def _series(fleet_series: dict[str, float] | None) -> dict[str, float]:
+    """The fleet series given to ``log``, their names checked, their values floats."""
+    series = {}
+    for k, v in (fleet_series or {}).items():
+        if not isinstance(k, str) or not _SERIES_NAME.match(k):
+            raise ValueError(f"fleet_series: name {k!r} must be letters, digits, '_', '-', '.' (parts joined by '/')")
+        series[k] = float(v)
+    return series
 
 
 def _is_sim(spec: Any) -> bool:
