@@ -41,7 +41,9 @@ MOVED: dict[str, tuple[str, ...]] = {
     "shard": ("runs.shard", "runs.summary"),
     "cli": ("commands.cli", "commands.cli.main", "commands.cli.run", "commands.cli.catalog", "commands.cli.drive",
             "commands.args", "physics.figures"),
-    "sweep": ("commands.sweep",),
+    "sweep": ("commands.sweep", "commands.sweep.options", "commands.sweep.params", "commands.sweep.objectives",
+              "commands.sweep.errors", "commands.sweep.batch", "commands.sweep.executors", "commands.sweep.journal",
+              "commands.sweep.optimise", "commands.sweep.cli"),
     "drive": ("commands.drive",),
     "bench": ("commands.bench",),
 }

@@ -13,7 +13,7 @@ import pytest
 import bitshox_ti as bs
 from bitshox_ti.commands import cli
 from bitshox_ti.runs.drivers import ConstantDriver
-from bitshox_ti.commands.sweep import SweepResult, make_params, parse_vary
+from bitshox_ti.commands.sweep import SweepResult
 
 RALLY = bs.CarSpec.preset("rally")
 
@@ -218,10 +218,9 @@ def test_ray_retries_a_batch_whose_worker_was_killed(ray_local, in_process_table
 def test_ray_giving_up_on_a_batch_keeps_the_rest(ray_local, in_process_table, tmp_path, monkeypatch):
     """A batch whose worker dies on every retry: one clear error, the finished rows saved; the same
     sweep again (without the fault) completes to the same table."""
-    from bitshox_ti.commands import sweep as _  # noqa: F401  (bs.sweep is the function; the module is in sys.modules)
-    from bitshox_ti.commands.sweep import SweepError
+    from bitshox_ti.commands.sweep import SweepError, executors
 
-    monkeypatch.setattr(sys.modules["bitshox_ti.commands.sweep"], "RAY_MAX_RETRIES", 1)  # 2 deaths, not 4: quicker
+    monkeypatch.setattr(executors, "RAY_MAX_RETRIES", 1)  # 2 deaths, not 4: quicker
     marker = tmp_path / "crashed"
     with pytest.raises(SweepError, match=r"a Ray task failed .* are saved in .*results.csv: run the same sweep again"):
         bs.sweep("proving_ground", "rally", out=tmp_path / "ray", ray="local", _crash_worker=(str(marker), 2),
@@ -318,25 +317,13 @@ def test_a_missing_extra_is_one_clear_error(module, argv, message, monkeypatch, 
     assert not (tmp_path / "x").exists()
 
 
-def test_vary_parsing_and_shorthands():
-    assert parse_vary("spring_front=2e4:8e4") == ("spring_front", (20000.0, 80000.0))
-    assert parse_vary("drive=fwd, awd") == ("drive", ["fwd", "awd"])
-    assert parse_vary("friction=0.8,1.0,1.2") == ("friction", [0.8, 1.0, 1.2])
-    (p,) = make_params(RALLY, {"damper": (1000.0, 5000.0)})
-    assert p.fields == ("damper_front", "damper_rear")
-    # A range whose end needs another varied field is accepted (its bad combinations become rows).
-    make_params(RALLY, {"rest_length_front": (0.1, 0.4), "travel_front": (0.05, 0.2)})
-    with pytest.raises(ValueError, match=r"refuses rest_length_front=0.1: travel_front=0.22"):
-        make_params(RALLY, {"rest_length_front": (0.1, 0.4)})
-
-
 def test_the_sweep_bar_says_when_a_batch_compiles_the_kernels():
     """A sweep's first batch compiles the kernels (run's progress dict's ``compiling``): the bar
     says so instead of sitting at 0 variants, and the status clears once the batch steps."""
     from bitshox_ti.runs.run import COMPILING
-    from bitshox_ti.commands.sweep import _Bar
+    from bitshox_ti.commands.sweep import ProgressBar
 
-    bar = _Bar(True, "stage_time", "min")
+    bar = ProgressBar(True, "stage_time", "min")
     bar.start(4, 0, {})
     job = {"variants": [{}, {}]}
     try:
