@@ -44,7 +44,9 @@ MOVED: dict[str, tuple[str, ...]] = {
     "sweep": ("commands.sweep", "commands.sweep.options", "commands.sweep.params", "commands.sweep.objectives",
               "commands.sweep.errors", "commands.sweep.batch", "commands.sweep.executors", "commands.sweep.journal",
               "commands.sweep.optimise", "commands.sweep.cli"),
-    "drive": ("commands.drive",),
+    "drive": ("commands.drive", "commands.drive.session", "commands.drive.input", "commands.drive.pads",
+              "commands.drive.handler", "commands.drive.gears", "commands.drive.window", "commands.drive.view",
+              "commands.drive.pacing"),
     "bench": ("commands.bench",),
 }
 PACKAGE = __name__.rpartition(".")[0]

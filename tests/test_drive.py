@@ -7,6 +7,7 @@ import math
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
@@ -19,6 +20,7 @@ import pytest  # noqa: E402
 import rerun.chunk as rc  # noqa: E402
 
 from bitshox_ti.commands import cli, drive  # noqa: E402
+from bitshox_ti.commands.drive import view as drive_view  # noqa: E402
 
 from bitshox_ti.base import quat
 from bitshox_ti.commands.drive import (  # noqa: E402
@@ -701,7 +703,7 @@ def test_cli_drive_errors_are_one_line(tmp_path, capsys, monkeypatch):
     assert code == 2 and err.count("\n") == 1 and "--record" in err and ".rrd" in err
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    monkeypatch.setattr(drive, "_listening", lambda port, host="127.0.0.1": False)  # no viewer running
+    monkeypatch.setattr(drive_view, "_listening", lambda port, host="127.0.0.1": False)  # no viewer running
     monkeypatch.setattr(sys, "platform", "linux")
     code = cli.main(["drive", "proving_ground", "--seconds", "1"])
     err = capsys.readouterr().err
@@ -738,10 +740,10 @@ def _stand_in_viewer(port, save):
     """`rerun --port P --save FILE`: listens where a viewer would, writes what reaches it (no window)."""
     p = subprocess.Popen([str(Path(sys.executable).with_name("rerun")), "--port", str(port), "--save", str(save)],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    deadline = drive.time.monotonic() + 20
-    while not drive._listening(port):
-        assert p.poll() is None and drive.time.monotonic() < deadline, "rerun --save did not start"
-        drive.time.sleep(0.05)
+    deadline = drive_view.time.monotonic() + 20
+    while not drive_view._listening(port):
+        assert p.poll() is None and drive_view.time.monotonic() < deadline, "rerun --save did not start"
+        drive_view.time.sleep(0.05)
     return p
 
 
@@ -770,7 +772,7 @@ def test_a_session_streams_live_to_a_viewer_and_ends_when_the_viewer_closes(tmp_
         assert result["ended"] == "1.5 s reached" and result["recording"] is None
         wanted = {"/world/chase_camera", "/world/terrain", "/telemetry/car_0/speed", "/telemetry/car_0/inputs",
                   "/telemetry/car_0/compression", "/events"}
-        deadline = drive.time.monotonic() + 20
+        deadline = drive_view.time.monotonic() + 20
         while True:  # the stand-in writes what it received a little later
             try:
                 got = list(rc.RrdReader(live).stream())
@@ -779,8 +781,8 @@ def test_a_session_streams_live_to_a_viewer_and_ends_when_the_viewer_closes(tmp_
                     break
             except Exception:  # caught mid-write
                 pass
-            assert drive.time.monotonic() < deadline, "the live data never reached the viewer"
-            drive.time.sleep(0.2)
+            assert drive_view.time.monotonic() < deadline, "the live data never reached the viewer"
+            drive_view.time.sleep(0.2)
     finally:
         _stop(server, signal.SIGINT)  # it finishes its file on Ctrl-C
     chunks = list(rc.RrdReader(live).stream())
