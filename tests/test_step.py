@@ -9,23 +9,7 @@ from bitshox_ti.physics import layout as L
 from bitshox_ti import reference as ref
 from bitshox_ti.physics.lanes import LANE_CHOICES
 from bitshox_ti.model.surfaces import FRICTION
-
-
-def _fleet(stage, n, seed):
-    """n mixed-preset cars at random spots, headings, speeds and controls; a few on their roof.
-    Classic presets only: the NumPy step is the spec's model (sim cars have their own kernel)."""
-    t = bs.Stage.load(stage).terrain
-    names = [n for n in bs.presets() if bs.CarSpec.preset(n).model.value == "classic"]
-    fleet = bs.Fleet(t, [bs.CarSpec.preset(names[i % len(names)]) for i in range(n)])
-    rng = np.random.default_rng(seed)
-    (x0, x1), (y0, y1) = t.extent
-    x, y = rng.uniform(x0 + 5, x1 - 5, n), rng.uniform(y0 + 5, y1 - 5, n)
-    fleet.place(x, y, rng.uniform(-np.pi, np.pi, n), speed=rng.uniform(0, 20, n))
-    roof = np.arange(0, n, 10)  # upside down, the box pressed into the ground: body contact
-    fleet.place(x[roof], y[roof], 0.0, height=0.4, roll=np.pi, cars=roof)
-    fleet.set_controls(throttle=rng.uniform(0, 1, n), brake=np.where(rng.random(n) < 0.3, rng.uniform(0, 1, n), 0),
-                       steer=rng.uniform(-1, 1, n))
-    return fleet
+from fleets import mixed_fleet
 
 
 def _reference_step(fleet, steps):
@@ -40,7 +24,7 @@ def test_one_step_matches_numpy(stage):
     # From the same state, one step of the f32 kernel and of the f64 NumPy step agree to f32
     # rounding: coordinates of ~300 m carry ~3e-5 m of it, which reaches ray lengths and
     # compressions.
-    fleet = _fleet(stage, 600, seed=3)
+    fleet = mixed_fleet(stage, 600, seed=3)
     fleet.step(2)  # leave the placed state: the damper's L_{t−1} and the contacts are live
     expected = _reference_step(fleet, 1)
     fleet.step(1)
@@ -68,67 +52,13 @@ def test_one_step_matches_numpy(stage):
 
 def test_short_run_tracks_numpy():
     # 0.5 s of driving on the smooth proving ground: the two stay within a millimetre.
-    fleet = _fleet("proving_ground", 200, seed=5)
+    fleet = mixed_fleet("proving_ground", 200, seed=5)
     fleet.step(2)
     expected = _reference_step(fleet, 100)
     fleet.step(100)
     np.testing.assert_array_equal(fleet.flags, expected["flags"])
     np.testing.assert_allclose(fleet.body[:, L.POS:L.POS + 3], expected["body"][:, L.POS:L.POS + 3], atol=1e-3)
     np.testing.assert_allclose(fleet.body[:, L.VEL:L.VEL + 3], expected["body"][:, L.VEL:L.VEL + 3], atol=1e-2)
-
-
-def _plain_step(fleet, n):
-    """n steps of a classic fleet through Taichi's own kernel call (no launch.launch), compiled with
-    the classic kernel's options as launch.launch compiles it."""
-    from bitshox_ti.kernels import launch
-
-    with launch._compile_config(launch.LANE_COMPILE):
-        fleet._classic_kernel()(*fleet._classic_args(n))
-
-
-def test_direct_launch_matches_the_plain_kernel_call():
-    # Fleet.step launches the compiled kernel directly after the first call (launch.launch); the
-    # result must be the plain Taichi call's, to the bit.
-    from bitshox_ti.kernels import launch
-
-    a, b = _fleet("rock_garden", 64, seed=9), _fleet("rock_garden", 64, seed=9)
-    a.step(3)
-    assert launch._compiled.get(a._classic_kernel()) is not None  # the direct path is in use
-    for _ in range(3):
-        _plain_step(b, 1)
-    for name in ("body", "wheel_s", "wheel_o", "flags"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
-
-
-def test_kept_launch_context_follows_the_buffers():
-    # launch.launch keeps the launch context of the buffers last passed (launch._Prepared); fleets
-    # stepped in turn must each get their own results, to the bit, as when stepped alone.
-    from bitshox_ti.kernels import launch
-
-    alone = _fleet("rock_garden", 48, seed=11)
-    for _ in range(4):
-        alone.step(2)
-    a, b = _fleet("rock_garden", 48, seed=11), _fleet("rock_garden", 80, seed=12)
-    a.step(2)
-    kernel = a._classic_kernel()
-    kept = launch._prepared[kernel]
-    a.step(2)
-    assert launch._prepared[kernel] is kept  # same buffers: the context is reused
-    b.step(2)  # other buffers: a new context, then back to a's
-    a.step(2)
-    b.step(2)
-    a.step(2)
-    for name in ("body", "wheel_s", "wheel_o", "flags"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(alone, name))
-    del b
-    c = _fleet("rock_garden", 80, seed=12)  # may reuse b's memory: matched by object, not address
-    c.step(2)
-    c.step(2)
-    d = _fleet("rock_garden", 80, seed=12)
-    d.step(2)
-    _plain_step(d, 2)
-    for name in ("body", "wheel_s", "wheel_o", "flags"):
-        np.testing.assert_array_equal(getattr(c, name), getattr(d, name))
 
 
 def test_lane_groups_compute_exactly_what_the_scalar_path_computes(monkeypatch):
