@@ -5,9 +5,9 @@ import numpy as np
 import taichi as ti
 
 import bitshox_ti as bs
+from bitshox_ti.kernels.packing import pack_sim_params
 from bitshox_ti.physics import aero
 from bitshox_ti.physics import layout as L
-from bitshox_ti.kernels.packing import pack_sim_params
 
 F2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
 

@@ -4,9 +4,9 @@ import numpy as np
 import taichi as ti
 
 import bitshox_ti as bs
-from bitshox_ti.physics import body
 from bitshox_ti import reference as ref
 from bitshox_ti.kernels.classic import vec3_of as vec3
+from bitshox_ti.physics import body
 
 F1 = ti.types.ndarray(dtype=ti.f32, ndim=1)
 F2 = ti.types.ndarray(dtype=ti.f32, ndim=2)

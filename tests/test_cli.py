@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from simcar import sim_spec
 
 from bitshox_ti.commands import cli
 from bitshox_ti.commands.cli import run as cli_run
 from bitshox_ti.runs.drivers import ReplayDriver, ScriptDriver
-from simcar import sim_spec
 
 
 def _run(argv, capsys):

@@ -18,11 +18,10 @@ import pyarrow as pa  # noqa: E402
 import pygame  # noqa: E402  (the test extra installs it: these tests must run, not skip)
 import pytest  # noqa: E402
 import rerun.chunk as rc  # noqa: E402
-
-from bitshox_ti.commands import cli, drive  # noqa: E402
-from bitshox_ti.commands.drive import view as drive_view  # noqa: E402
+from simcar import sim_spec  # noqa: E402
 
 from bitshox_ti.base import quat
+from bitshox_ti.commands import cli, drive  # noqa: E402
 from bitshox_ti.commands.drive import (  # noqa: E402
     Binding,
     ChaseCamera,
@@ -38,9 +37,9 @@ from bitshox_ti.commands.drive import (  # noqa: E402
     dead_zone,
     ramp,
 )
+from bitshox_ti.commands.drive import view as drive_view  # noqa: E402
 from bitshox_ti.model.spec import CarSpec  # noqa: E402
 from bitshox_ti.world.stage import Stage  # noqa: E402
-from simcar import sim_spec  # noqa: E402
 
 XBOX_MAPPING = {"a": "b0", "b": "b1", "y": "b3", "leftshoulder": "b4", "rightshoulder": "b5", "leftx": "a0",
                 "lefty": "a1", "lefttrigger": "a2", "rightx": "a3", "righty": "a4", "righttrigger": "a5", "dpup": "h0.1"}

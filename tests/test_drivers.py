@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import bitshox_ti as bs
-from bitshox_ti.runs import drivers
 from bitshox_ti.physics import layout as L
+from bitshox_ti.runs import drivers
 
 
 def _state(n):

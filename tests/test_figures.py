@@ -3,10 +3,10 @@ and its 0-100 km/h estimate against the simulation."""
 
 import numpy as np
 import pytest
+from simcar import sim_spec
 
 import bitshox_ti as bs
 from bitshox_ti.physics import figures
-from simcar import sim_spec
 
 
 def test_sim_figures_peak_power_and_the_sprint_estimate_against_the_simulation():

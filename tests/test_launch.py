@@ -2,7 +2,6 @@
 context give, to the bit, what Taichi's own kernel call gives."""
 
 import numpy as np
-
 from fleets import mixed_fleet
 
 

@@ -50,11 +50,12 @@ def test_old_module_paths_read_the_new_modules(old):
 
 
 def test_old_paths_pinned_by_earlier_issues():
-    from bitshox_ti.fleet import Fleet, FleetState
     from bitshox_ti.run import COMPILING, run
-    from bitshox_ti.runs import run as run_module
     from bitshox_ti.shard import Shard, load_summary, merge_summaries
     from bitshox_ti.step import is_compiled, launch, step_kernel
+
+    from bitshox_ti.fleet import Fleet, FleetState
+    from bitshox_ti.runs import run as run_module
 
     assert run is run_module.run and COMPILING == run_module.COMPILING
     assert Fleet is bs.Fleet and FleetState is bs.FleetState

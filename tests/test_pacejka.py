@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import taichi as ti
 
+from bitshox_ti.model import surfaces
 from bitshox_ti.physics import layout as L
 from bitshox_ti.physics import pacejka as pj
-from bitshox_ti.model import surfaces
 
 F2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
 

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 import bitshox_ti as bs
+from bitshox_ti.model.spec import SIM_FIELDS, CarModel, CarSpec
 from bitshox_ti.physics import figures
 from bitshox_ti.runs import drivers
 from bitshox_ti.runs.run import run
-from bitshox_ti.model.spec import SIM_FIELDS, CarModel, CarSpec
 
 # Published figures (the presets' [tags]): power [kW], peak torque [N·m], 0-100 km/h [s], top
 # speed [km/h]. "typical": not confirmed against a source (see the preset headers).

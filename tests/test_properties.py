@@ -35,10 +35,10 @@ from PIL import Image
 
 import bitshox_ti as bs
 from bitshox_ti.commands import cli
-from bitshox_ti.runs.drivers import ReplayDriver, ScriptDriver
 from bitshox_ti.model.spec import CarSpec
-from bitshox_ti.world.stage import Stage
 from bitshox_ti.model.terrain import MAX_POINTS, Terrain
+from bitshox_ti.runs.drivers import ReplayDriver, ScriptDriver
+from bitshox_ti.world.stage import Stage
 
 REPO = Path(__file__).resolve().parent.parent
 PRESETS = REPO / "bitshox_ti" / "model" / "presets"

@@ -8,9 +8,10 @@ from bitshox_ti.kernels import runtime
 
 runtime.init()
 
-from bitshox_ti.physics.raycast import raycast, terrain_height  # noqa: E402  (after Taichi is initialised)
-from bitshox_ti.model.terrain import Terrain  # noqa: E402
 from brute import first_hits, triangles  # noqa: E402
+
+from bitshox_ti.model.terrain import Terrain  # noqa: E402
+from bitshox_ti.physics.raycast import raycast, terrain_height  # noqa: E402  (after Taichi is initialised)
 
 F32_2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
 F32_1 = ti.types.ndarray(dtype=ti.f32, ndim=1)

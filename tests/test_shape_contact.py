@@ -6,11 +6,11 @@ through the edge)."""
 import numpy as np
 import pytest
 import taichi as ti
+from brute import first_hits, triangles
 
 import bitshox_ti as bs
 from bitshox_ti.physics import raycast as rc
 from bitshox_ti.physics.suspension import spring_length
-from brute import first_hits, triangles
 
 F2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
 I2 = ti.types.ndarray(dtype=ti.i32, ndim=2)

@@ -29,9 +29,9 @@ import pytest
 
 import bitshox_ti as bs
 from bitshox_ti.base import quat
+from bitshox_ti.model.surfaces import MAGIC_FORMULA, ROLLING_RESISTANCE, Surface, magic_formula_peak
 from bitshox_ti.physics.aero import AIR_DENSITY
 from bitshox_ti.physics.body import GRAVITY as G
-from bitshox_ti.model.surfaces import MAGIC_FORMULA, ROLLING_RESISTANCE, Surface, magic_formula_peak
 
 # Sim fields for the rally body: figures of a Rally2 car (rounded); every test sets what it relies on.
 SIM = dict(

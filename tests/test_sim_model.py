@@ -11,8 +11,8 @@ import pytest
 import taichi as ti
 
 import bitshox_ti as bs
-from bitshox_ti.physics import layout as L
 from bitshox_ti.model import surfaces
+from bitshox_ti.physics import layout as L
 from bitshox_ti.physics.figures import axle_loads
 from bitshox_ti.physics.suspension import anti_roll_force
 

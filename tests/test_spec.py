@@ -5,8 +5,8 @@ import math
 import pytest
 
 import bitshox_ti as bs
-from bitshox_ti.physics.figures import axle_loads, static_compression
 from bitshox_ti.model.spec import CarModel, CarSpec, DriveType
+from bitshox_ti.physics.figures import axle_loads, static_compression
 
 CLASSIC_PRESETS = ["crawler", "family", "rally", "sports"]  # the spec's laws (model "classic")
 SIM_PRESETS = [f"{name}_sim" for name in CLASSIC_PRESETS]  # their cars in the sim model (tests/test_presets_sim.py)

@@ -2,14 +2,14 @@
 
 import numpy as np
 import pytest
+from fleets import mixed_fleet
 
 import bitshox_ti as bs
 from bitshox_ti import fleet as fleet_module
-from bitshox_ti.physics import layout as L
 from bitshox_ti import reference as ref
-from bitshox_ti.physics.lanes import LANE_CHOICES
 from bitshox_ti.model.surfaces import FRICTION
-from fleets import mixed_fleet
+from bitshox_ti.physics import layout as L
+from bitshox_ti.physics.lanes import LANE_CHOICES
 
 
 def _reference_step(fleet, steps):

@@ -12,8 +12,8 @@ import pytest
 
 import bitshox_ti as bs
 from bitshox_ti.commands import cli
-from bitshox_ti.runs.drivers import ConstantDriver
 from bitshox_ti.commands.sweep import SweepResult
+from bitshox_ti.runs.drivers import ConstantDriver
 
 RALLY = bs.CarSpec.preset("rally")
 
@@ -320,8 +320,8 @@ def test_a_missing_extra_is_one_clear_error(module, argv, message, monkeypatch, 
 def test_the_sweep_bar_says_when_a_batch_compiles_the_kernels():
     """A sweep's first batch compiles the kernels (run's progress dict's ``compiling``): the bar
     says so instead of sitting at 0 variants, and the status clears once the batch steps."""
-    from bitshox_ti.runs.run import COMPILING
     from bitshox_ti.commands.sweep import ProgressBar
+    from bitshox_ti.runs.run import COMPILING
 
     bar = ProgressBar(True, "stage_time", "min")
     bar.start(4, 0, {})

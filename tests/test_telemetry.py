@@ -9,12 +9,12 @@ import numpy as np
 import pyarrow as pa
 import pytest
 import rerun.chunk as rc
+from simcar import sim_spec
 
 import bitshox_ti as bs
-from bitshox_ti.outputs import telemetry
 from bitshox_ti.base.quat import rotate as _rotate
+from bitshox_ti.outputs import telemetry
 from bitshox_ti.outputs.telemetry import FORCE_SCALE, ROUTE_LIFT, Recording, terrain_mesh
-from simcar import sim_spec
 
 RERUN = Path(sys.executable).parent / "rerun"
 
