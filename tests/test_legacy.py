@@ -2,6 +2,7 @@
 import paths of 0.1 (bitshox_ti.legacy) still working."""
 
 import importlib
+import importlib.util
 import subprocess
 import sys
 
@@ -65,7 +66,8 @@ def test_old_paths_pinned_by_earlier_issues():
 
 def test_api_names_win_over_old_modules_of_the_same_name():
     importlib.import_module("bitshox_ti.sweep")  # the old module path
-    importlib.import_module("bitshox_ti.stages")  # the bundled stage files
+    if importlib.util.find_spec("bitshox_ti.stages") is not None:  # installed: the bundled stage files
+        importlib.import_module("bitshox_ti.stages")  # (run from a checkout, they are its stages/ folder)
     assert callable(bs.sweep) and not isinstance(bs.sweep, type(sys))
     assert "gravel_forest" in bs.stages()
 

@@ -19,46 +19,66 @@ WHEEL_X = (1.0, 1.0, -1.0, -1.0)  # front/rear sign of each wheel, order FL, FR,
 WHEEL_Y = (1.0, -1.0, 1.0, -1.0)  # left/right sign
 
 
+def _axle(w: int) -> str:
+    return "front" if w < 2 else "rear"
+
+
+def _contact_k(s: CarSpec) -> float:
+    """[N/m] body-box contact stiffness per corner: a quarter of the car at CONTACT_OMEGA."""
+    return s.mass * CONTACT_OMEGA**2 / 4
+
+
+# Each column (or first of several) of car_p and what it holds for a spec s.
+CAR_COLUMNS = (
+    (L.MASS, lambda s: s.mass),
+    (L.INV_MASS, lambda s: 1.0 / s.mass),
+    (L.INERTIA, lambda s: np.array(s.principal_inertia)),
+    (L.INV_INERTIA, lambda s: 1.0 / np.array(s.principal_inertia)),
+    (L.BOX_HALF, lambda s: (s.body_length / 2, s.body_width / 2, s.body_height / 2)),
+    (L.BOX_CENTER, lambda s: (-s.com_offset, 0.0, s.body_height / 2 - s.com_height)),
+    (L.MAX_STEER, lambda s: math.radians(s.max_steer_deg)),
+    (L.CONTACT_K, _contact_k),
+    (L.CONTACT_C, lambda s: 2 * CONTACT_ZETA * math.sqrt(_contact_k(s) * s.mass / 4)),
+)
+
+# Each column of wheel_p and what it holds for wheel w (FL, FR, RL, RR) of a spec s.
+WHEEL_COLUMNS = (
+    (L.MOUNT, lambda s, w: (WHEEL_X[w] * s.wheelbase / 2 - s.com_offset,
+                            WHEEL_Y[w] * s.axle("track", _axle(w)) / 2, s.mount_height - s.com_height)),
+    (L.AXIS, lambda s, w: (0.0, WHEEL_Y[w] * math.sin(math.radians(s.axle("strut_angle_deg", _axle(w)))),
+                           -math.cos(math.radians(s.axle("strut_angle_deg", _axle(w)))))),
+    (L.REST, lambda s, w: s.axle("rest_length", _axle(w))),
+    (L.TRAVEL, lambda s, w: s.axle("travel", _axle(w))),
+    (L.SPRING, lambda s, w: s.axle("spring", _axle(w))),
+    (L.DAMPER, lambda s, w: s.axle("damper", _axle(w))),
+    (L.RADIUS, lambda s, w: s.axle("tire_radius", _axle(w))),
+    (L.WIDTH, lambda s, w: s.axle("tire_width", _axle(w))),
+    (L.FRICTION, lambda s, w: s.axle("friction", _axle(w))),
+    (L.POWERED, lambda s, w: float(s.drive.powered[w])),
+    (L.STEERED, lambda s, w: 1.0 if w < 2 else 0.0),
+    (L.THROTTLE_K, lambda s, w: s.throttle_force or 0.0),  # None for sim cars (the engine drives them)
+    (L.BRAKE_MAX, lambda s, w: s.brake_force),
+    (L.BUMP_K, lambda s, w: s.mass / 4 * BUMP_OMEGA**2),
+)
+
+
+def _put(row: np.ndarray, col: int, value) -> None:
+    value = np.asarray(value, np.float64)
+    row[col:col + value.size] = value.ravel()
+
+
 def pack_params(specs: Sequence[CarSpec]) -> tuple[np.ndarray, np.ndarray]:
-    """The static buffers car_p (N, CAR_P) and wheel_p (N, 4, WHEEL_P) of a list of specs."""
+    """The static buffers car_p (N, CAR_P) and wheel_p (N, 4, WHEEL_P) of a list of specs, column by
+    column as CAR_COLUMNS and WHEEL_COLUMNS say (float64, stored as float32)."""
     specs, index = distinct(specs)
-    n = len(specs)
-    car_p = np.zeros((n, L.CAR_P), np.float64)
-    wheel_p = np.zeros((n, 4, L.WHEEL_P), np.float64)
+    car_p = np.zeros((len(specs), L.CAR_P), np.float64)
+    wheel_p = np.zeros((len(specs), 4, L.WHEEL_P), np.float64)
     for i, s in enumerate(specs):
-        inertia = np.array(s.principal_inertia)
-        car_p[i, L.MASS] = s.mass
-        car_p[i, L.INV_MASS] = 1.0 / s.mass
-        car_p[i, L.INERTIA:L.INERTIA + 3] = inertia
-        car_p[i, L.INV_INERTIA:L.INV_INERTIA + 3] = 1.0 / inertia
-        car_p[i, L.BOX_HALF:L.BOX_HALF + 3] = (s.body_length / 2, s.body_width / 2, s.body_height / 2)
-        car_p[i, L.BOX_CENTER:L.BOX_CENTER + 3] = (-s.com_offset, 0.0, s.body_height / 2 - s.com_height)
-        car_p[i, L.MAX_STEER] = math.radians(s.max_steer_deg)
-        k = s.mass * CONTACT_OMEGA**2 / 4
-        car_p[i, L.CONTACT_K] = k
-        car_p[i, L.CONTACT_C] = 2 * CONTACT_ZETA * math.sqrt(k * s.mass / 4)
-        powered = s.drive.powered
+        for col, value in CAR_COLUMNS:
+            _put(car_p[i], col, value(s))
         for w in range(4):
-            axle = "front" if w < 2 else "rear"
-            a = lambda f: s.axle(f, axle)  # noqa: E731
-            track = s.track_front if w < 2 else s.track_rear
-            angle = math.radians(a("strut_angle_deg"))
-            wp = wheel_p[i, w]
-            wp[L.MOUNT:L.MOUNT + 3] = (WHEEL_X[w] * s.wheelbase / 2 - s.com_offset, WHEEL_Y[w] * track / 2,
-                                       s.mount_height - s.com_height)
-            wp[L.AXIS:L.AXIS + 3] = (0.0, WHEEL_Y[w] * math.sin(angle), -math.cos(angle))
-            wp[L.REST] = a("rest_length")
-            wp[L.TRAVEL] = a("travel")
-            wp[L.SPRING] = a("spring")
-            wp[L.DAMPER] = a("damper")
-            wp[L.RADIUS] = a("tire_radius")
-            wp[L.WIDTH] = a("tire_width")
-            wp[L.FRICTION] = a("friction")
-            wp[L.POWERED] = float(powered[w])
-            wp[L.STEERED] = 1.0 if w < 2 else 0.0
-            wp[L.THROTTLE_K] = s.throttle_force or 0.0  # None for sim cars (the engine drives them)
-            wp[L.BRAKE_MAX] = s.brake_force
-            wp[L.BUMP_K] = s.mass / 4 * BUMP_OMEGA**2
+            for col, value in WHEEL_COLUMNS:
+                _put(wheel_p[i, w], col, value(s, w))
     return car_p.astype(np.float32)[index], wheel_p.astype(np.float32)[index]
 
 
