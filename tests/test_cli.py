@@ -335,3 +335,14 @@ def test_damaged_checkpoints_are_one_line_errors(tmp_path, capsys):
         lines = err.strip().splitlines()
         assert code == 2 and len(lines) == 1 and lines[0].startswith("bitshox: error:"), (name, err)
         assert f"{name}.npz" in lines[0], (name, err)
+
+
+def test_a_reader_that_leaves_early_gets_no_traceback():
+    """`bitshox cars | head -1`: the pipe closes before the table is written; the command stops
+    quietly (exit 1, as Python's own tools do on a broken pipe) instead of printing a traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "bitshox_ti.commands.cli", "cars"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    proc.stdout.close()  # before the child has written anything: its first write meets a closed pipe
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 1
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
