@@ -85,52 +85,80 @@ def pack_params(specs: Sequence[CarSpec]) -> tuple[np.ndarray, np.ndarray]:
 DIFF_CODE = {DiffType.OPEN: 0, DiffType.LOCKED: 1, DiffType.LSD: 2}  # powertrain.DIFF_*
 
 
+def _driven(s: CarSpec, axle: str) -> bool:
+    front, rear = s.drive.powered[0], s.drive.powered[2]
+    return {"front": front, "rear": rear, "centre": front and rear}[axle]
+
+
+def _diff(axle: str):
+    """A differential's three columns: type (powertrain.DIFF_*), preload [N·m], (bias − 1)/(bias + 1);
+    zeros on an undriven axle, which has no differential to lock."""
+    def value(s: CarSpec):
+        if not _driven(s, axle):
+            return (0.0, 0.0, 0.0)
+        bias = getattr(s, f"diff_{axle}_bias")
+        return DIFF_CODE[getattr(s, f"diff_{axle}")], getattr(s, f"diff_{axle}_preload"), (bias - 1) / (bias + 1)
+    return value
+
+
+def _front_split(s: CarSpec) -> float:
+    """The front axle's share of the driveline torque."""
+    front, rear = s.drive.powered[0], s.drive.powered[2]
+    return s.centre_split if (front and rear) else (1.0 if front else 0.0)
+
+
+# Each column (or first of several) of sim_p and what it holds for a sim spec s; speeds in rad/s.
+SIM_COLUMNS = (
+    (L.CURVE_N, lambda s: len(s.engine_rpm)),
+    (L.CURVE_SPEED, lambda s: np.array(s.engine_rpm) * RPM),
+    (L.CURVE_TORQUE, lambda s: s.engine_torque),
+    (L.IDLE, lambda s: s.idle_rpm * RPM),
+    (L.REDLINE, lambda s: s.redline_rpm * RPM),
+    (L.LAUNCH, lambda s: s.launch_rpm * RPM),
+    (L.SHIFT_UP, lambda s: s.shift_up_rpm * RPM),
+    (L.SHIFT_DOWN, lambda s: s.shift_down_rpm * RPM),
+    (L.ENGINE_INERTIA, lambda s: s.engine_inertia),
+    (L.ENGINE_BRAKE, lambda s: s.engine_brake_torque),
+    (L.CLUTCH_MAX, lambda s: s.clutch_torque),
+    (L.N_GEARS, lambda s: len(s.gear_ratios)),
+    (L.GEAR_RATIOS, lambda s: s.gear_ratios),
+    (L.REVERSE, lambda s: s.reverse_ratio),
+    (L.FINAL_DRIVE, lambda s: s.final_drive),
+    (L.SHIFT_TIME, lambda s: s.shift_time),
+    (L.EFFICIENCY, lambda s: s.drivetrain_efficiency),
+    (L.DIFF_FRONT, _diff("front")),
+    (L.DIFF_REAR, _diff("rear")),
+    (L.DIFF_CENTRE, _diff("centre")),
+    (L.ANTI_ROLL, lambda s: (s.anti_roll_front, s.anti_roll_rear)),
+    (L.DRAG, lambda s: 0.5 * AIR_DENSITY * s.drag_area),
+    (L.DOWNFORCE, lambda s: 0.5 * AIR_DENSITY * s.downforce_area),
+    (L.DOWNFORCE_FRONT, lambda s: s.downforce_front),
+    (L.ABS, lambda s: float(s.abs)),
+    (L.CONTACT_SAMPLES, lambda s: s.contact_samples),
+    (L.LOAD_SENSITIVITY, lambda s: s.tire_load_sensitivity),
+)
+
+# Each column of simw_p and what it holds for wheel w (FL, FR, RL, RR) of a sim spec s.
+SIM_WHEEL_COLUMNS = (
+    (L.WHEEL_INERTIA, lambda s, w: s.axle("wheel_inertia", _axle(w))),
+    (L.BRAKE_TORQUE, lambda s, w: 2.0 * (s.brake_bias_front if w < 2 else 1.0 - s.brake_bias_front)
+     * s.brake_force * s.axle("tire_radius", _axle(w))),
+    (L.HANDBRAKE_TORQUE, lambda s, w: s.handbrake_torque if w >= 2 else 0.0),
+    (L.NOMINAL_LOAD, lambda s, w: axle_loads(s)[w // 2]),
+    (L.DRIVE_SHARE, lambda s, w: 0.5 * (_front_split(s) if w < 2 else 1.0 - _front_split(s))),
+)
+
+
 def pack_sim_params(specs: Sequence[CarSpec]) -> tuple[np.ndarray, np.ndarray]:
-    """The sim model's static buffers sim_p (M, SIM_P) and simw_p (M, 4, SIMW_P) of sim specs."""
+    """The sim model's static buffers sim_p (M, SIM_P) and simw_p (M, 4, SIMW_P) of sim specs, column
+    by column as SIM_COLUMNS and SIM_WHEEL_COLUMNS say (float64, stored as float32)."""
     specs, index = distinct(specs)
     sim_p = np.zeros((len(specs), L.SIM_P), np.float64)
     simw_p = np.zeros((len(specs), 4, L.SIMW_P), np.float64)
     for i, s in enumerate(specs):
-        p = sim_p[i]
-        n = len(s.engine_rpm)
-        p[L.CURVE_N] = n
-        p[L.CURVE_SPEED:L.CURVE_SPEED + n] = np.array(s.engine_rpm) * RPM
-        p[L.CURVE_TORQUE:L.CURVE_TORQUE + n] = s.engine_torque
-        for col, rpm in ((L.IDLE, s.idle_rpm), (L.REDLINE, s.redline_rpm), (L.LAUNCH, s.launch_rpm),
-                         (L.SHIFT_UP, s.shift_up_rpm), (L.SHIFT_DOWN, s.shift_down_rpm)):
-            p[col] = rpm * RPM
-        p[L.ENGINE_INERTIA] = s.engine_inertia
-        p[L.ENGINE_BRAKE] = s.engine_brake_torque
-        p[L.CLUTCH_MAX] = s.clutch_torque
-        p[L.N_GEARS] = len(s.gear_ratios)
-        p[L.GEAR_RATIOS:L.GEAR_RATIOS + len(s.gear_ratios)] = s.gear_ratios
-        p[L.REVERSE] = s.reverse_ratio
-        p[L.FINAL_DRIVE] = s.final_drive
-        p[L.SHIFT_TIME] = s.shift_time
-        p[L.EFFICIENCY] = s.drivetrain_efficiency
-        front, rear = s.drive.powered[0], s.drive.powered[2]
-        for col, name, driven in ((L.DIFF_FRONT, "front", front), (L.DIFF_REAR, "rear", rear),
-                                  (L.DIFF_CENTRE, "centre", front and rear)):
-            bias = getattr(s, f"diff_{name}_bias")
-            if driven:  # an undriven axle has no differential to lock
-                p[col:col + 3] = (DIFF_CODE[getattr(s, f"diff_{name}")], getattr(s, f"diff_{name}_preload"),
-                                  (bias - 1) / (bias + 1))
-        p[L.ANTI_ROLL:L.ANTI_ROLL + 2] = (s.anti_roll_front, s.anti_roll_rear)
-        p[L.DRAG] = 0.5 * AIR_DENSITY * s.drag_area
-        p[L.DOWNFORCE] = 0.5 * AIR_DENSITY * s.downforce_area
-        p[L.DOWNFORCE_FRONT] = s.downforce_front
-        p[L.ABS] = float(s.abs)
-        p[L.CONTACT_SAMPLES] = s.contact_samples
-        p[L.LOAD_SENSITIVITY] = s.tire_load_sensitivity
-        split = s.centre_split if (front and rear) else (1.0 if front else 0.0)
-        loads = axle_loads(s)
+        for col, value in SIM_COLUMNS:
+            _put(sim_p[i], col, value(s))
         for w in range(4):
-            axle = "front" if w < 2 else "rear"
-            wp = simw_p[i, w]
-            wp[L.WHEEL_INERTIA] = s.axle("wheel_inertia", axle)
-            bias = s.brake_bias_front if w < 2 else 1.0 - s.brake_bias_front
-            wp[L.BRAKE_TORQUE] = 2.0 * bias * s.brake_force * s.axle("tire_radius", axle)
-            wp[L.HANDBRAKE_TORQUE] = s.handbrake_torque if w >= 2 else 0.0
-            wp[L.NOMINAL_LOAD] = loads[w // 2]
-            wp[L.DRIVE_SHARE] = 0.5 * (split if w < 2 else 1.0 - split)
+            for col, value in SIM_WHEEL_COLUMNS:
+                _put(simw_p[i, w], col, value(s, w))
     return sim_p.astype(np.float32)[index], simw_p.astype(np.float32)[index]
