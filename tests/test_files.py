@@ -74,7 +74,7 @@ def test_write_atomic_leaves_the_old_file_when_writing_fails(tmp_path):
 
     with pytest.raises(RuntimeError):
         files.write_atomic(out, fail)
-    assert out.read_text() == "old"
+    assert out.read_text() == "old" and not files.part_path(out).exists()  # no half-written file left
     files.write_atomic(out, lambda tmp: tmp.write_text("new"))
     assert out.read_text() == "new" and not files.part_path(out).exists()
 

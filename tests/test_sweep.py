@@ -230,6 +230,11 @@ def test_ray_giving_up_on_a_batch_keeps_the_rest(ray_local, in_process_table, tm
     assert len(saved) < 6 and "0" not in [r["variant"] for r in saved]  # the failed batch held variant 0
     r = bs.sweep("proving_ground", "rally", out=tmp_path / "ray", ray="local", **RAY_SWEEP)
     assert r.evaluated == 6 - len(saved) and (tmp_path / "ray" / "results.csv").read_bytes() == in_process_table
+    # Without an out folder nothing is saved, and the error says only what failed.
+    with pytest.raises(SweepError, match=r"a Ray task failed") as failed:
+        bs.sweep("proving_ground", "rally", out=None, ray="local", _crash_worker=(str(tmp_path / "again"), 2),
+                 **RAY_SWEEP)
+    assert "saved" not in str(failed.value)
 
 
 # --- the command ----------------------------------------------------------------------------------

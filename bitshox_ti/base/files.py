@@ -93,10 +93,15 @@ def part_path(path: Path) -> Path:
 
 
 def write_atomic(path: str | Path, write: Callable[[Path], None]) -> None:
-    """Call ``write(tmp)`` on a temporary name beside ``path``, then rename it to ``path``."""
+    """Call ``write(tmp)`` on a temporary name beside ``path``, then rename it to ``path``. If the
+    writing fails, the temporary file is removed and ``path`` is left as it was."""
     path = Path(path)
     tmp = part_path(path)
-    write(tmp)
+    try:
+        write(tmp)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     os.replace(tmp, path)
 
 

@@ -102,9 +102,10 @@ def evaluate_all(ev: Evaluator, params: Sequence[Param], opts: SweepOptions) -> 
     except KeyboardInterrupt:
         interrupted = True
     except SweepError as e:
-        rows, journal = ev.rows, ev.journal
-        saved = f"; {len(rows)} finished variants are saved in {journal.path}: run the same sweep again to continue"
-        raise SweepError(f"{e}{saved if journal else ''}") from None
+        journal = ev.journal  # None without an out folder: nothing is saved to mention
+        saved = (f"; {len(ev.rows)} finished variants are saved in {journal.path}: run the same sweep again to "
+                 "continue" if journal else "")
+        raise SweepError(f"{e}{saved}") from None
     finally:
         ev.close()
     if interrupted:
