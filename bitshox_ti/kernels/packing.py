@@ -67,19 +67,25 @@ def _put(row: np.ndarray, col: int, value) -> None:
     row[col:col + value.size] = value.ravel()
 
 
+def _pack(specs: Sequence[CarSpec], car_columns, car_width: int, wheel_columns, wheel_width: int):
+    """A per-car buffer (N, car_width) and a per-wheel buffer (N, 4, wheel_width) filled column by
+    column from the tables, in float64 and stored as float32; cars that share a spec share its rows."""
+    specs, index = distinct(specs)
+    car = np.zeros((len(specs), car_width), np.float64)
+    wheel = np.zeros((len(specs), 4, wheel_width), np.float64)
+    for i, s in enumerate(specs):
+        for col, value in car_columns:
+            _put(car[i], col, value(s))
+        for w in range(4):
+            for col, value in wheel_columns:
+                _put(wheel[i, w], col, value(s, w))
+    return car.astype(np.float32)[index], wheel.astype(np.float32)[index]
+
+
 def pack_params(specs: Sequence[CarSpec]) -> tuple[np.ndarray, np.ndarray]:
     """The static buffers car_p (N, CAR_P) and wheel_p (N, 4, WHEEL_P) of a list of specs, column by
-    column as CAR_COLUMNS and WHEEL_COLUMNS say (float64, stored as float32)."""
-    specs, index = distinct(specs)
-    car_p = np.zeros((len(specs), L.CAR_P), np.float64)
-    wheel_p = np.zeros((len(specs), 4, L.WHEEL_P), np.float64)
-    for i, s in enumerate(specs):
-        for col, value in CAR_COLUMNS:
-            _put(car_p[i], col, value(s))
-        for w in range(4):
-            for col, value in WHEEL_COLUMNS:
-                _put(wheel_p[i, w], col, value(s, w))
-    return car_p.astype(np.float32)[index], wheel_p.astype(np.float32)[index]
+    column as CAR_COLUMNS and WHEEL_COLUMNS say."""
+    return _pack(specs, CAR_COLUMNS, L.CAR_P, WHEEL_COLUMNS, L.WHEEL_P)
 
 
 DIFF_CODE = {DiffType.OPEN: 0, DiffType.LOCKED: 1, DiffType.LSD: 2}  # powertrain.DIFF_*
@@ -151,14 +157,5 @@ SIM_WHEEL_COLUMNS = (
 
 def pack_sim_params(specs: Sequence[CarSpec]) -> tuple[np.ndarray, np.ndarray]:
     """The sim model's static buffers sim_p (M, SIM_P) and simw_p (M, 4, SIMW_P) of sim specs, column
-    by column as SIM_COLUMNS and SIM_WHEEL_COLUMNS say (float64, stored as float32)."""
-    specs, index = distinct(specs)
-    sim_p = np.zeros((len(specs), L.SIM_P), np.float64)
-    simw_p = np.zeros((len(specs), 4, L.SIMW_P), np.float64)
-    for i, s in enumerate(specs):
-        for col, value in SIM_COLUMNS:
-            _put(sim_p[i], col, value(s))
-        for w in range(4):
-            for col, value in SIM_WHEEL_COLUMNS:
-                _put(simw_p[i, w], col, value(s, w))
-    return sim_p.astype(np.float32)[index], simw_p.astype(np.float32)[index]
+    by column as SIM_COLUMNS and SIM_WHEEL_COLUMNS say."""
+    return _pack(specs, SIM_COLUMNS, L.SIM_P, SIM_WHEEL_COLUMNS, L.SIMW_P)
