@@ -6,7 +6,7 @@
 
 The names below are imported when first used, so ``import bitshox_ti`` loads neither Taichi nor
 the commands. The package's layers, each a folder importing only from those below it: ``base``,
-``model``, ``physics``, ``kernels``, ``fleet``/``reference``, ``world``, ``outputs``, ``runs``,
+``model``, ``physics``, ``kernels``, ``fleet``/``state``/``reference``, ``world``, ``outputs``, ``runs``,
 ``commands`` (docs/architecture.md).
 """
 
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import sys
 import types
 
 __version__ = "0.1.0"
@@ -64,11 +65,10 @@ class _Package(types.ModuleType):
     ``bitshox_ti.stages``, the bundled stage files, beside ``bitshox_ti.stages()``)."""
 
     def __setattr__(self, name, value):
-        if name in API and API[name] is not None and isinstance(value, types.ModuleType):
+        if name in API and isinstance(value, types.ModuleType) and (
+                API[name] is not None or isinstance(value, legacy.OldModule)):  # bs.runtime stays the module
             return
         super().__setattr__(name, value)
 
-
-import sys  # noqa: E402
 
 sys.modules[__name__].__class__ = _Package

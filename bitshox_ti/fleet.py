@@ -23,7 +23,7 @@ from .physics.figures import check_stability, static_compression
 from .physics.lanes import LANE_CHOICES
 from .state import FleetState, FleetView
 
-DEFAULT_DT = 1.0 / 200.0  # [s] physics step: 5 ms, stable for every preset (README, "Physics step")
+DEFAULT_DT = 1.0 / 200.0  # [s] physics step: 5 ms, stable for every preset (docs/physics.md, "Physics step and stability")
 DEFAULT_LANES = 8  # the kernels' lane group (bitshox_ti.physics.lanes; the fastest here, docs/benchmarks.md)
 # Below these many cars (classic) or sim cars a kernel runs its loop on the calling thread: Taichi's
 # parallel loop gains nothing there and dispatching it costs (docs/benchmarks.md, "What was tried").
@@ -408,3 +408,10 @@ def _indices(cars, n: int) -> np.ndarray:
     if ((idx < 0) | (idx >= n)).any():
         raise ValueError(f"cars: index out of range for {n} cars: {idx[(idx < 0) | (idx >= n)][0]}")
     return idx
+
+
+def __getattr__(name: str):
+    """What fleet.py held in 0.1 and now lives elsewhere (bitshox_ti.legacy.MOVED_NAMES)."""
+    from .legacy import moved_name
+
+    return moved_name(__name__, name)

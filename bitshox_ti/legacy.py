@@ -51,6 +51,20 @@ MOVED: dict[str, tuple[str, ...]] = {
 }
 PACKAGE = __name__.rpartition(".")[0]
 
+# Names that modules still in their old place held in 0.1 and that live elsewhere now: module → name → home.
+MOVED_NAMES: dict[str, dict[str, str]] = {
+    "fleet": {name: "physics.figures" for name in ("axle_loads", "stability_number", "BUMP_OMEGA",
+                                                   "STABILITY_BOUND", "STABILITY_WARN")},
+}
+
+
+def moved_name(module: str, name: str):
+    """``module``'s old name ``name`` from its new home (for a module's ``__getattr__``)."""
+    home = MOVED_NAMES.get(module.rpartition(".")[2], {}).get(name)
+    if home is None:
+        raise AttributeError(f"module {module!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{PACKAGE}.{home}"), name)
+
 
 class OldModule(types.ModuleType):
     """An old module path: its attributes are those of its new homes (read and written there)."""

@@ -125,7 +125,7 @@ class FleetState:
 
     def __init__(self, time: float, body: np.ndarray, wheel_o: np.ndarray, wheel_s: np.ndarray, flags: np.ndarray,
                  sim: tuple | None = None):
-        """time [s]; copies of the fleet's buffers (see ``layout``), which the snapshot owns; sim:
+        """time [s]; copies of the fleet's buffers (see ``bitshox_ti.physics.layout``), which the snapshot owns; sim:
         (sim_idx, sim_o, simw_o, sim_s) copies, None for a fleet without sim cars."""
         if sim is None:
             sim = (np.zeros(0, np.int32), np.zeros((0, L.SIM_O), np.float32), np.zeros((0, 4, L.SIMW_O), np.float32),

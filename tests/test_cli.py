@@ -172,14 +172,17 @@ def cli_sim_series():
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_ctrl_c_ends_the_run_cleanly_with_valid_outputs(tmp_path, sig):
-    rrd, summary = tmp_path / "run.rrd", tmp_path / "run.json"
+    rrd, summary, ck = tmp_path / "run.rrd", tmp_path / "run.json", tmp_path / "ck.npz"
     proc = subprocess.Popen([sys.executable, "-m", "bitshox_ti.commands.cli", "run", "proving_ground", "--cars", "50",
-                             "--seconds", "3000", "--record", str(rrd), "--summary", str(summary), "--quiet"],
+                             "--seconds", "3000", "--record", str(rrd), "--summary", str(summary), "--quiet",
+                             "--checkpoint-every", "1", "--checkpoint", str(ck)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # The first checkpoint (at 1 simulated second) says the run is under way, however long the
+    # machine took to start it and load the kernels.
     deadline = time.time() + 120
-    while time.time() < deadline and not (tmp_path / "run.rrd.part").exists():
-        time.sleep(0.2)
-    time.sleep(3.0)
+    while time.time() < deadline and not ck.exists():
+        time.sleep(0.1)
+    assert ck.exists(), "the run did not reach its first simulated second in 120 s"
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err

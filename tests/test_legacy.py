@@ -64,12 +64,26 @@ def test_old_paths_pinned_by_earlier_issues():
     assert Shard.parse("1/2", 10).range == range(5, 10) and callable(load_summary) and callable(merge_summaries)
 
 
+def test_names_that_left_a_module_still_in_its_place_are_found():
+    from bitshox_ti import fleet
+    from bitshox_ti.physics import figures
+
+    for name in legacy.MOVED_NAMES["fleet"]:
+        assert getattr(fleet, name) is getattr(figures, name)
+    from bitshox_ti.fleet import axle_loads  # noqa: F401  (as 0.1 code wrote it)
+
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        fleet.nope  # noqa: B018
+
+
 def test_api_names_win_over_old_modules_of_the_same_name():
     importlib.import_module("bitshox_ti.sweep")  # the old module path
     if importlib.util.find_spec("bitshox_ti.stages") is not None:  # installed: the bundled stage files
         importlib.import_module("bitshox_ti.stages")  # (run from a checkout, they are its stages/ folder)
     assert callable(bs.sweep) and not isinstance(bs.sweep, type(sys))
     assert "gravel_forest" in bs.stages()
+    importlib.import_module("bitshox_ti.runtime")  # the old path of a module that is itself an API name
+    assert bs.runtime is importlib.import_module("bitshox_ti.kernels.runtime")
 
 
 def test_writing_through_an_old_path_changes_the_new_module(monkeypatch):

@@ -5,13 +5,13 @@ import math
 
 import numpy as np
 import pytest
+from simcar import sim_spec
 
 import bitshox_ti as bs
 from bitshox_ti.kernels.packing import DIFF_CODE, pack_params, pack_sim_params
 from bitshox_ti.physics import layout as L
 from bitshox_ti.physics.body import CONTACT_OMEGA, CONTACT_ZETA
 from bitshox_ti.physics.figures import BUMP_OMEGA, axle_loads
-from simcar import sim_spec
 
 F32 = dict(rtol=1e-6, atol=1e-6)
 

@@ -69,6 +69,25 @@ def add_control_arguments(p: argparse.ArgumentParser) -> None:
                    help="driver update rate [Hz] (default 50)")
 
 
+MIN_PHYSICS_HZ = 50.0  # a physics step of at most 20 ms (the largest dt a Fleet takes)
+
+
+def check_physics_hz(hz: float) -> None:
+    """--hz below MIN_PHYSICS_HZ is a usage error."""
+    if hz < MIN_PHYSICS_HZ:
+        raise UsageError(f"--hz {hz:g}: the physics rate must be at least 50 Hz (a step of at most 20 ms)")
+
+
+def start_threads(threads: int | None) -> None:
+    """Start Taichi on ``--threads`` threads (None: every core); a refusal is a usage error."""
+    from ..kernels import runtime
+
+    try:
+        runtime.init(threads)
+    except RuntimeError as e:
+        raise UsageError(f"--threads {threads}: {e}") from None
+
+
 def load_car(ref: str):
     from ..model.spec import CarSpec, presets
 

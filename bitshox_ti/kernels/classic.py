@@ -13,7 +13,7 @@ The kernel steps lane groups of ``lanes`` cars per loop iteration (:mod:`bitshox
 ``step_kernel(lanes)``, 8 by default), so LLVM vectorises the arithmetic across cars; ``lanes=1``
 is the scalar path. It is compiled with LANE_COMPILE (fast math off), so every lane width gives
 the same bits. The stage functions take one car (``c`` an int) or a lane group (``c`` the lanes'
-car ids, ``live`` their mask: only live lanes store anything), and the sim kernel (step_sim.py)
+car ids, ``live`` their mask: only live lanes store anything), and the sim kernel (sim.py)
 shares them; a lane group keeps its wheels' state and outputs in local arrays for the launch
 (``lanes.is_local``).
 """
@@ -342,7 +342,7 @@ def _step_kernel(lanes: int, serial: bool):
             if i % lanes == 0:
                 c, valid = lane_ids(i, n, lanes)
                 fl = load_flags(flags, c)
-                live = valid & ((fl & (L.FROZEN | L.SIM)) == 0)  # sim cars: step_sim
+                live = valid & ((fl & (L.FROZEN | L.SIM)) == 0)  # sim cars: kernels/sim.py
                 if any_lane(live):
                     if ti.static(lanes > 1):
                         # The wheels' state and outputs live in local arrays during the launch: LLVM

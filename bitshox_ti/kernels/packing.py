@@ -14,6 +14,7 @@ from ..physics import layout as L
 from ..physics.aero import AIR_DENSITY
 from ..physics.body import CONTACT_OMEGA, CONTACT_ZETA
 from ..physics.figures import BUMP_OMEGA, RPM, axle_loads, distinct
+from ..physics.powertrain import DIFF_LOCKED, DIFF_LSD, DIFF_OPEN
 
 WHEEL_X = (1.0, 1.0, -1.0, -1.0)  # front/rear sign of each wheel, order FL, FR, RL, RR
 WHEEL_Y = (1.0, -1.0, 1.0, -1.0)  # left/right sign
@@ -88,7 +89,7 @@ def pack_params(specs: Sequence[CarSpec]) -> tuple[np.ndarray, np.ndarray]:
     return _pack(specs, CAR_COLUMNS, L.CAR_P, WHEEL_COLUMNS, L.WHEEL_P)
 
 
-DIFF_CODE = {DiffType.OPEN: 0, DiffType.LOCKED: 1, DiffType.LSD: 2}  # powertrain.DIFF_*
+DIFF_CODE = {DiffType.OPEN: DIFF_OPEN, DiffType.LOCKED: DIFF_LOCKED, DiffType.LSD: DIFF_LSD}
 
 
 def _driven(s: CarSpec, axle: str) -> bool:

@@ -81,10 +81,15 @@ def load_checkpoint(path) -> dict:
     except (KeyError, TypeError, IndexError, AttributeError, ValueError) as e:
         if isinstance(e, ValueError) and str(e).startswith(str(path)):
             raise  # already names the file
-        raise ValueError(f"{path}: damaged or incompatible run checkpoint: {describe(e)}") from None
+        raise damaged(path, e) from None
     return out
 
 
-def describe(e: Exception) -> str:
+def damaged(path, e: Exception) -> ValueError:
+    """The one-line error for a checkpoint whose contents do not fit this version's run."""
+    return ValueError(f"{path}: damaged or incompatible run checkpoint: {_describe(e)}")
+
+
+def _describe(e: Exception) -> str:
     """A loader's exception in a few words (a KeyError names the missing key)."""
     return f"missing {e}" if isinstance(e, KeyError) else str(e)

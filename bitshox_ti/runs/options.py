@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -12,9 +13,16 @@ from .drivers import Driver
 from .shard import Shard
 
 
-def _positive_seconds(name: str, value) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+def check_seconds(name: str, value) -> None:
+    """A positive, finite number of simulated seconds (ValueError naming ``name``)."""
+    if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name}={value!r}: must be a positive number of simulated seconds")
+
+
+def check_record_hz(value) -> None:
+    """Recorded frames per simulated second, in (0, 1000]."""
+    if not (isinstance(value, numbers.Real) and math.isfinite(value) and 0 < value <= 1000):
+        raise ValueError(f"record_hz={value!r}: must be in (0, 1000] Hz")
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -43,12 +51,11 @@ class RunOptions:
 
     def validate(self) -> RunOptions:
         """ValueError naming the first setting that is not allowed; the options otherwise."""
-        _positive_seconds("seconds", self.seconds)
-        if not (isinstance(self.record_hz, (int, float)) and math.isfinite(self.record_hz)
-                and 0 < self.record_hz <= 1000):
-            raise ValueError(f"record_hz={self.record_hz!r}: must be in (0, 1000] Hz")
-        if self.checkpoint_every is not None:
-            _positive_seconds("checkpoint_every", self.checkpoint_every)
+        check_seconds("seconds", self.seconds)
+        check_record_hz(self.record_hz)
+        every = self.checkpoint_every
+        if every is not None and not (math.isfinite(every) and every > 0):  # NumPy scalars welcome
+            raise ValueError(f"checkpoint_every={every!r}: must be a positive number of simulated seconds")
         return self
 
     def field_shard(self, specs: Sequence | None) -> Shard | None:

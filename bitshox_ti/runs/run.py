@@ -24,7 +24,7 @@ from ..base.files import part_path, write_json
 from ..fleet import Fleet
 from ..kernels import runtime
 from ..model.spec import CarSpec
-from .checkpoint import describe, load_checkpoint, write_checkpoint
+from .checkpoint import damaged, load_checkpoint, write_checkpoint
 from .drivers import AutopilotDriver, ControlLog
 from .options import RunOptions
 from .outcomes import Outcomes
@@ -37,7 +37,7 @@ from .summary import run_facts, run_summary
 COMPILING = "compiling kernels…"
 
 
-def run(stage, specs: Sequence[CarSpec] | None, options: RunOptions | None = None, /, **settings) -> dict:
+def run(stage, specs: Sequence[CarSpec] | None, options: RunOptions | None = None, **settings) -> dict:
     """Run ``specs`` (one per car) on ``stage``; returns the summary dict (also written to
     ``summary`` if given). The settings are :class:`RunOptions`' fields, given as keywords
     (``run(stage, specs, seconds=60, driver=AutopilotDriver())``) or as one RunOptions.
@@ -65,7 +65,12 @@ def run(stage, specs: Sequence[CarSpec] | None, options: RunOptions | None = Non
     (default for an unsharded run: a random one)."""
     if options is not None and settings:
         raise TypeError("run: give the settings as one RunOptions or as keywords, not both")
-    opts = (options if options is not None else RunOptions(**settings)).validate()
+    if options is None:
+        try:
+            options = RunOptions(**settings)
+        except TypeError as e:  # a missing or unknown setting: named as run()'s keyword
+            raise TypeError(str(e).replace("RunOptions.__init__()", "run()")) from None
+    opts = options.validate()
     job = Run(stage, specs, opts)
     job.open_outputs()
     job.loop()
@@ -79,19 +84,27 @@ class Run:
 
     def __init__(self, stage, specs: Sequence[CarSpec] | None, opts: RunOptions):
         self.stage, self.opts = stage, opts
+        specs = None if specs is None else list(specs)
         self.shard = opts.field_shard(specs)
         runtime.ensure_init()
-        self.saved = load_checkpoint(opts.resume) if opts.resume else None
-        if self.saved is not None:
-            self._resume_field(opts)
+        saved = load_checkpoint(opts.resume) if opts.resume else None
+        if saved is not None:
+            self._resume_field(saved)
         else:
-            self._new_field(list(specs), opts)
+            self._new_field(specs)
+        n = self.fleet.n_cars
+        self.field = self.shard.cars if self.shard is not None else n  # the whole run's cars
+        self.first = self.shard.first if self.shard is not None else 0  # this fleet's car 0 among them
         self._check_track()
-        self._setup_driver_and_outcomes()
+        self._setup_driver_and_outcomes(saved)
+        self.resumed = saved is not None
+        self.log = self.recording = None  # open_outputs
+        self.interrupted, self.compiled_at, self.wall = False, None, 0.0  # loop
 
     # -- the field -------------------------------------------------------------------------------
 
-    def _new_field(self, specs: list[CarSpec], opts: RunOptions) -> None:
+    def _new_field(self, specs: list[CarSpec]) -> None:
+        opts = self.opts
         names = list(opts.names) if opts.names is not None else [s.name for s in specs]
         if len(names) != len(specs):
             raise ValueError(f"names: {len(names)} names for {len(specs)} cars (one per car)")
@@ -99,11 +112,11 @@ class Run:
         self.field_specs, self.field_names = specs, names
         self.names = names[block.start:block.stop]
         self.seed, self.laps = opts.seed, opts.laps
-        self.fleet = Fleet(self.stage.terrain, list(specs[block.start:block.stop]), dt=opts.dt)
+        self.fleet = Fleet(self.stage.terrain, specs[block.start:block.stop], dt=opts.dt)
         self.start = StartField.place(self.fleet, self.stage, self.seed, field_cars=len(specs), first=block.start)
 
-    def _resume_field(self, opts: RunOptions) -> None:
-        saved = self.saved
+    def _resume_field(self, saved: dict) -> None:
+        opts = self.opts
         if saved["driver_type"] != type(opts.driver).__name__:
             raise ValueError(f"{opts.resume}: the checkpoint was driven by {saved['driver_type']}, "
                              f"not {type(opts.driver).__name__}")
@@ -113,15 +126,13 @@ class Run:
         self.start = StartField.from_state_dict(run_state)
 
     def _check_track(self) -> None:
-        field = self.shard.cars if self.shard is not None else self.fleet.n_cars
         self.track = list(self.opts.track)
-        bad = [i for i in self.track if not 0 <= i < field]
+        bad = [i for i in self.track if not 0 <= i < self.field]
         if bad:
-            raise ValueError(f"track: car {bad[0]} does not exist; the fleet has cars 0-{field - 1}")
+            raise ValueError(f"track: car {bad[0]} does not exist; the fleet has cars 0-{self.field - 1}")
 
-    def _setup_driver_and_outcomes(self) -> None:
-        fleet, shard, driver = self.fleet, self.shard, self.opts.driver
-        field = shard.cars if shard is not None else fleet.n_cars
+    def _setup_driver_and_outcomes(self, saved: dict | None) -> None:
+        fleet, shard, driver, field = self.fleet, self.shard, self.opts.driver, self.field
         self.outcomes = Outcomes(self.stage, fleet.n_cars, laps=self.laps, field=field)
         if shard is not None:
             if not callable(getattr(driver, "for_cars", None)):
@@ -132,14 +143,14 @@ class Run:
         else:
             driver.reset(fleet, self.stage)
         self.driver = driver
-        if self.saved is not None:
+        if saved is not None:
             try:
-                self.outcomes.load_state_dict(self.saved["outcomes"])
-                driver.load_state_dict(self.saved["driver"])
+                self.outcomes.load_state_dict(saved["outcomes"])
+                driver.load_state_dict(saved["driver"])
             except (KeyError, TypeError, IndexError, AttributeError, ValueError) as e:
-                raise ValueError(f"{self.opts.resume}: damaged or incompatible run checkpoint: {describe(e)}") from None
+                raise damaged(self.opts.resume, e) from None
         else:
-            self.outcomes.start_time[self.start.waiting] = np.nan
+            self.start.hold(self.outcomes)
 
     # -- outputs ---------------------------------------------------------------------------------
 
@@ -147,7 +158,6 @@ class Run:
         """The recording (under its temporary name) and the control log, if asked for."""
         opts, shard = self.opts, self.shard
         self.log = ControlLog() if opts.control_log else None
-        self.recording = None
         if not opts.record:
             return
         from ..outputs.telemetry import Recording
@@ -157,8 +167,8 @@ class Run:
             recording_id = opts.recording_id
             if recording_id is None:
                 recording_id = derive_recording_id(run_facts(
-                    self.stage, self.field_specs, self.field_names, opts.seed, opts.seconds, self.fleet.dt,
-                    opts.laps, self.driver, opts.record_hz, self.track, shard.count))
+                    self.stage, self.field_specs, self.field_names, self.seed, opts.seconds, self.fleet.dt,
+                    self.laps, self.driver, opts.record_hz, self.track, shard.count))
             self.recording = Recording(part, self.fleet, stage=self.stage, track=self.track,
                                        class_names=self.field_names, recording_id=recording_id, shard=shard,
                                        field_specs=self.field_specs)
@@ -190,16 +200,14 @@ class Run:
         per_frame = max(1, round(1.0 / (opts.record_hz * fleet.dt)))
         total = int(math.ceil(opts.seconds / fleet.dt - 1e-9))
         next_checkpoint = (fleet.time + opts.checkpoint_every) if opts.checkpoint and opts.checkpoint_every else math.inf
-        self.interrupted = False
-        self.wall0 = time.perf_counter()
-        self.compiled_at = None
+        wall0 = time.perf_counter()
         last_progress = 0.0
         try:
             state = fleet.state()
-            if self.saved is None:
+            if not self.resumed:
                 self.outcomes.update(fleet.time, state)
             if opts.progress is not None and not fleet.kernels_compiled:
-                opts.progress(self._progress(time.perf_counter() - self.wall0, compiling=True))
+                opts.progress(self._progress(time.perf_counter() - wall0, compiling=True))
             while fleet.steps < total:
                 control_step = fleet.steps % per_control == 0
                 if control_step and fleet.time >= next_checkpoint - 1e-9:
@@ -214,20 +222,20 @@ class Run:
                 if self.compiled_at is None:
                     self.compiled_at = (time.perf_counter(), fleet.steps)
                 if fleet.steps % per_control == 0 or fleet.steps == total:
-                    state = self.start.after_control_step(fleet, self.stage, self.outcomes, recording)
+                    state = self.start.after_control_step(fleet, self.outcomes, recording)
                 else:
                     state = fleet.state()
                 now = time.perf_counter()
                 if opts.progress is not None and now - last_progress > 0.1:
                     last_progress = now
-                    opts.progress(self._progress(now - self.wall0))
+                    opts.progress(self._progress(now - wall0))
                 if opts.stop_when_finished and self.outcomes.finished.all():
                     break
             if recording is not None:
                 self._frame(state)
         except KeyboardInterrupt:
             self.interrupted = True
-        self.wall = time.perf_counter() - self.wall0
+        self.wall = time.perf_counter() - wall0
 
     def _control(self, state) -> None:
         fleet = self.fleet
@@ -263,13 +271,13 @@ class Run:
         opts, fleet, shard = self.opts, self.fleet, self.shard
         timed_steps = fleet.steps - self.compiled_at[1] if self.compiled_at else 0
         timed_wall = time.perf_counter() - self.compiled_at[0] if self.compiled_at else 0.0
-        records = self.outcomes.records(self.names, first=shard.first if shard is not None else 0)
+        records = self.outcomes.records(self.names, first=self.first)
         result = run_summary(
             self.stage, fleet, self.driver, records, names=self.names, seed=self.seed, laps=self.laps,
             seconds=opts.seconds, wall=self.wall,
             rate=round(timed_steps * fleet.n_cars / timed_wall) if timed_wall > 0 else None,
             interrupted=self.interrupted, resume=opts.resume, checkpoint=opts.checkpoint,
-            record=Path(opts.record) if opts.record else None,
+            record=Path(opts.record) if opts.record else None,  # as given, normalised (./run.rrd: run.rrd)
             recording_id=self.recording.recording_id if self.recording is not None else None, shard=shard)
         if opts.summary:
             write_json(opts.summary, result)

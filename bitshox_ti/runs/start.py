@@ -41,7 +41,11 @@ class StartField:
             fleet.park(np.flatnonzero(waiting))
         return cls(x, y, yaw, slot_mate, waiting)
 
-    def after_control_step(self, fleet: Fleet, stage, outcomes: Outcomes, recording) -> FleetState:
+    def hold(self, outcomes: Outcomes) -> None:
+        """The waiting cars have not started: their start times are NaN until released."""
+        outcomes.start_time[self.waiting] = np.nan
+
+    def after_control_step(self, fleet: Fleet, outcomes: Outcomes, recording) -> FleetState:
         """After a control step's physics: the outcomes updated, waiting cars released onto the
         slots that cleared, the events recorded. Returns the fleet's state from then."""
         state = fleet.state()

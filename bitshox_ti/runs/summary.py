@@ -14,6 +14,11 @@ from .shard import Shard
 SUMMARY_SCHEMA = "bitshox.run-summary/1"
 
 
+def preset_counts(names: Sequence[str]) -> dict[str, int]:
+    """How many cars of each class name, in order of first appearance."""
+    return {name: names.count(name) for name in dict.fromkeys(names)}
+
+
 def run_summary(stage, fleet, driver, records: list[dict], *, names: Sequence[str], seed: int, laps: int,
                 seconds: float, wall: float, rate: float | None, interrupted: bool, resume, checkpoint,
                 record, recording_id: str | None, shard: Shard | None) -> dict:
@@ -32,7 +37,7 @@ def run_summary(stage, fleet, driver, records: list[dict], *, names: Sequence[st
         "physics_hz": 1.0 / fleet.dt,
         "control_hz": driver.control_hz,
         "cars": n,
-        "presets": {name: names.count(name) for name in dict.fromkeys(names)},
+        "presets": preset_counts(names),
         "sim_seconds": round(fleet.time, 6),
         "requested_seconds": seconds,
         "wall_seconds": round(wall, 3),
@@ -52,7 +57,7 @@ def run_summary(stage, fleet, driver, records: list[dict], *, names: Sequence[st
 
 def run_facts(stage, specs, names, seed, seconds, dt, laps, driver, record_hz, track, shards) -> dict:
     """What makes a run the run it is, for the recording id its shards share."""
-    presets = {name: names.count(name) for name in dict.fromkeys(names)}
+    presets = preset_counts(names)
     return {"stage": [stage.name, str(stage.path), round(stage.route.length, 3)], "cars": len(specs),
             "presets": presets, "specs": {name: repr(specs[names.index(name)]) for name in presets},
             "seed": seed, "seconds": seconds, "dt": dt, "laps": laps, "driver": type(driver).__name__,
@@ -152,7 +157,7 @@ def _merged(parts: list[tuple[Shard, str, dict]], ref: dict) -> dict:
     rates = [s.get("car_steps_per_second") for _, _, s in parts]
     facts = {
         "cars": len(records),
-        "presets": {name: names.count(name) for name in dict.fromkeys(names)},
+        "presets": preset_counts(names),
         "sim_seconds": sim,
         "wall_seconds": wall,
         "car_steps_per_second": sum(rates) if all(r is not None for r in rates) else None,

@@ -71,7 +71,7 @@ Terrain building (NumPy, vectorised, deterministic):
    ``slope`` plane; the off-road surface everywhere.
 2. The grid points near the road: for each route sample, the grid points in a small window
    around it (broadcast over window offsets), each keeping its nearest sample as a hint for an
-   exact ``Route.project`` (O(road area · window), never O(grid · route)).
+   exact ``Route.project_within`` (O(road area · window), never O(grid · route)).
 3. Grading (``grade = true``): the centreline height is the base height along the route smoothed
    by a ~20 m moving average along s (crests stay, small bumps go); points within road_width/2
    take it, and across the shoulder the blend fades linearly to the base height.

@@ -5,7 +5,18 @@ from __future__ import annotations
 
 import sys
 
-from ..args import MAX_CARS, PROG, UsageError, check_output, fleet_specs, one_line, positive_float, positive_int
+from ..args import (
+    MAX_CARS,
+    PROG,
+    UsageError,
+    check_output,
+    check_physics_hz,
+    fleet_specs,
+    one_line,
+    positive_float,
+    positive_int,
+    start_threads,
+)
 
 
 def add_parser(sub) -> None:
@@ -36,7 +47,6 @@ def add_parser(sub) -> None:
 
 
 def cmd_drive(args) -> int:
-    from ...kernels import runtime
     from ...world.stage import Stage
     from .. import drive as session
 
@@ -44,15 +54,11 @@ def cmd_drive(args) -> int:
         session.import_pygame()
     except session.PygameMissing as e:
         raise UsageError(str(e)) from None
-    if args.hz < 50:
-        raise UsageError(f"--hz {args.hz:g}: the physics rate must be at least 50 Hz (a step of at most 20 ms)")
+    check_physics_hz(args.hz)
     check_output("--record", args.record, ".rrd")
     specs, names = fleet_specs(args.cars, args.car, None)
     stage = Stage.load(args.stage)
-    try:
-        runtime.init(args.threads)
-    except RuntimeError as e:
-        raise UsageError(f"--threads {args.threads}: {e}") from None
+    start_threads(args.threads)
 
     def say(text):
         print(f"{PROG}: {one_line(text)}", file=sys.stderr)

@@ -62,6 +62,3 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
         return 1
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -12,12 +12,14 @@ from ..args import (
     UsageError,
     add_control_arguments,
     check_output,
+    check_physics_hz,
     fleet_specs,
     make_driver,
     one_line,
     parse_track,
     positive_float,
     positive_int,
+    start_threads,
 )
 
 
@@ -75,7 +77,6 @@ RUN_SETUP = ("stage", "cars", "car", "mix", "hz", "driver", "throttle", "brake",
 
 
 def cmd_run(args) -> int:
-    from ...kernels import runtime
     from ...runs.checkpoint import load_checkpoint
     from ...runs.run import run
     from ...world.stage import Stage
@@ -97,8 +98,7 @@ def cmd_run(args) -> int:
                              f"(its run settings are missing or damaged)") from None
     elif args.stage is None:
         raise UsageError("the following arguments are required: STAGE (or --resume FILE)")
-    if args.hz < 50:
-        raise UsageError(f"--hz {args.hz:g}: the physics rate must be at least 50 Hz (a step of at most 20 ms)")
+    check_physics_hz(args.hz)
     check_output("--record", args.record, ".rrd")
     check_output("--summary", args.summary, ".json")
     check_output("--log-controls", args.log_controls, ".npz")
@@ -118,10 +118,7 @@ def cmd_run(args) -> int:
     specs, names = (None, None) if saved else fleet_specs(args.cars, args.car, args.mix)
     driver = make_driver(args.driver, args)
     stage = Stage.load(args.stage)
-    try:
-        runtime.init(args.threads)
-    except RuntimeError as e:
-        raise UsageError(f"--threads {args.threads}: {e}") from None
+    start_threads(args.threads)
     progress = None if args.quiet else ProgressBar(args.seconds)
     try:
         with warnings.catch_warnings(record=True) as caught:

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from ...kernels import runtime
+from ...runs.options import check_record_hz, check_seconds
 from .gears import GearSelector, forward_speed, gear_label, gear_state
 from .input import Input
 from .pacing import Pacer, WallClock
@@ -57,11 +58,9 @@ class DriveOptions:
     on_message: Callable[[str], None] = print
 
     def __post_init__(self) -> None:
-        seconds, record_hz = self.seconds, self.record_hz
-        if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
-            raise ValueError(f"seconds={seconds!r}: must be a positive number of simulated seconds")
-        if not (isinstance(record_hz, (int, float)) and math.isfinite(record_hz) and 0 < record_hz <= 1000):
-            raise ValueError(f"record_hz={record_hz!r}: must be in (0, 1000] Hz")
+        if self.seconds is not None:
+            check_seconds("seconds", self.seconds)
+        check_record_hz(self.record_hz)
 
 
 class DriveSession:
@@ -112,7 +111,7 @@ class DriveSession:
         self.fleet = fleet = Fleet(stage.terrain, list(specs), dt=o.dt)
         self.start = StartField.place(fleet, stage, o.seed)
         self.outcomes = Outcomes(stage, fleet.n_cars)
-        self.outcomes.start_time[self.start.waiting] = np.nan
+        self.start.hold(self.outcomes)
         self.driver = BroadcastDriver(control_hz=o.control_hz)
         self.driver.reset(fleet, stage)
         self.per_control = max(1, round(1.0 / (o.control_hz * fleet.dt)))
@@ -235,7 +234,7 @@ class DriveSession:
             if self.recording is not None and fleet.steps % self.per_frame == 0:
                 self.log_frame()
             fleet.step(min(end - fleet.steps, self.per_frame - fleet.steps % self.per_frame))
-        self.state = self.start.after_control_step(fleet, self.stage, self.outcomes, self.recording)
+        self.state = self.start.after_control_step(fleet, self.outcomes, self.recording)
 
     def status(self) -> dict:
         """What the status window shows: time, input, car 0's speed (and gear), the pace."""

@@ -63,9 +63,8 @@ def add_parser(sub, parser_class) -> None:
 
 def cmd_sweep(args) -> int:
     """``bitshox sweep``: bad arguments raise ValueError (the CLI prints one line, exit 2)."""
-    from ...kernels import runtime
     from ...world.stage import Stage
-    from ..args import UsageError, load_car, make_driver
+    from ..args import UsageError, check_physics_hz, load_car, make_driver, start_threads
 
     if not args.vary:
         raise UsageError("give at least one --vary FIELD=LOW:HIGH (e.g. --vary spring_front=20000:80000)")
@@ -94,16 +93,12 @@ def cmd_sweep(args) -> int:
     if args.tolerance is not None and not (math.isfinite(args.tolerance) and args.tolerance >= 0):
         raise UsageError(f"--tolerance {args.tolerance}: must be a number >= 0")
     parse_objective(args.objective, what="--objective ")
-    if args.hz < 50:
-        raise UsageError(f"--hz {args.hz:g}: the physics rate must be at least 50 Hz (a step of at most 20 ms)")
+    check_physics_hz(args.hz)
     if args.seed < 0:
         raise UsageError(f"--seed {args.seed}: must be >= 0")
     stage = Stage.load(args.stage)
     if args.ray is None:
-        try:
-            runtime.init(args.threads)
-        except RuntimeError as e:
-            raise UsageError(f"--threads {args.threads}: {e}") from None
+        start_threads(args.threads)
     elif args.threads is not None:
         raise UsageError("--threads is for a sweep in this process; Ray tasks run one thread each")
     t0 = time.perf_counter()

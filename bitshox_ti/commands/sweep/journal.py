@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ... import __version__
+from ...base.files import write_atomic
 from ...model.spec import CarSpec
 from .batch import driver_config, driver_facts
 from .objectives import COUNTS, METRICS
@@ -97,9 +98,7 @@ class Journal:
 
     def finish(self, rows: list[dict]) -> None:
         """Rewrite the table sorted by variant (atomically)."""
-        tmp = self.path.with_name(self.path.name + ".part")
-        self._write(rows, tmp)
-        os.replace(tmp, self.path)
+        write_atomic(self.path, lambda tmp: self._write(rows, tmp))
 
     def _write(self, rows: list[dict], path: Path) -> None:
         with path.open("w", encoding="utf-8", newline="") as fh:
@@ -126,9 +125,7 @@ def claim(path: Path, definition: dict, complete: bool = False) -> None:
                              f"use another --out folder, or delete this one to start over")
         return
     text = json.dumps({**definition, "complete": complete}, indent=2) + "\n"
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    write_atomic(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 def stage_digest(stage) -> str:

@@ -4,7 +4,6 @@ summary best_worst.json, report.txt, and sweep.json marked complete."""
 
 from __future__ import annotations
 
-import os
 import time
 import warnings
 from collections.abc import Sequence
@@ -12,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...base.files import write_atomic
 from ...model.spec import CarSpec
 from .batch import SoloStage, solo_driver
 from .journal import Journal, claim
@@ -45,9 +45,7 @@ def write_parquet(path: Path, table: list[dict], columns: list[str]) -> None:
     except ImportError:  # rerun-sdk brings pyarrow; without it the CSV is the table
         return
     data = {c: [r.get(c) for r in table] for c in columns}
-    tmp = path.with_name(path.name + ".part")
-    pq.write_table(pa.table(data), tmp)
-    os.replace(tmp, path)
+    write_atomic(path, lambda tmp: pq.write_table(pa.table(data), tmp))
 
 
 def record_best_worst(stage, base, result: SweepResult, params, job_base, out: Path, k: int) -> None:
