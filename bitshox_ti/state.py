@@ -4,6 +4,8 @@ read-only float32 views (no copies), for readers that look every frame (telemetr
 
 from __future__ import annotations
 
+import types
+
 import numpy as np
 
 from .physics import layout as L
@@ -153,12 +155,30 @@ class FleetView:
     """The fleet's buffers as they are now, by name: read-only float32 views (no copies), valid until
     the fleet next steps or places cars. N cars, M of them sim cars (rows in ``sim_cars`` order;
     ``sim_cars`` (M,) int32 their car indices); wheel order FL, FR, RL, RR; world axes. The
-    fields mean what FleetState's of the same name mean."""
+    fields mean what FleetState's of the same name mean.
+
+    ``rows(cars, sim_rows)`` copies a few cars' buffer rows (the cheapest way to keep their fields
+    frame by frame) and ``FleetView.of_rows`` names the fields of such copies, also stacked over
+    frames: each field then has the frames' axis in front, (frames, cars, ...)."""
 
     __slots__ = ("_fleet",)
 
     def __init__(self, fleet):
         self._fleet = fleet
+
+    def rows(self, cars, sim_rows=()) -> dict[str, np.ndarray]:
+        """Copies of the rows of ``cars`` in the per-car buffers and of ``sim_rows`` in the sim
+        buffers (their rows in ``sim_cars`` order), for :meth:`of_rows`."""
+        f = self._fleet
+        out = {"body": f.body[cars], "wheel_o": f.wheel_o[cars], "wheel_s": f.wheel_s[cars], "ctrl": f.ctrl[cars]}
+        if len(sim_rows):
+            out.update(sim_o=f.sim_o[sim_rows], simw_o=f.simw_o[sim_rows])
+        return out
+
+    @classmethod
+    def of_rows(cls, rows: dict[str, np.ndarray]) -> FleetView:
+        """The named fields of :meth:`rows` copies (as given, or stacked over frames)."""
+        return cls(types.SimpleNamespace(**rows))
 
     @property
     def time(self) -> float:
@@ -170,12 +190,13 @@ class FleetView:
         """Physics steps taken."""
         return self._fleet.steps
 
+    # Columns are the last axis of every buffer, so the same slices serve rows stacked over frames.
     def _body(self, col: int, width: int) -> np.ndarray:
-        return _read_only(self._fleet.body[:, col:col + width])
+        return _read_only(self._fleet.body[..., col:col + width])
 
     def _wheel(self, col: int, width: int = 0) -> np.ndarray:
         wo = self._fleet.wheel_o
-        return _read_only(wo[:, :, col] if width == 0 else wo[:, :, col:col + width])
+        return _read_only(wo[..., col] if width == 0 else wo[..., col:col + width])
 
     pose = property(lambda self: self._body(L.POS, 7), doc="(N, 7) position [m] and orientation (x, y, z, w)")
     position = property(lambda self: self._body(L.POS, 3), doc="(N, 3) [m] centre of mass")
@@ -190,15 +211,17 @@ class FleetView:
     brake_force = property(lambda self: self._wheel(L.F_BRAKE, 3), doc="(N, 4, 3) [N]")
     wheel_surface = property(lambda self: self._wheel(L.SURFACE), doc="(N, 4) surface id as float32 (−1 in the air)")
     wheel_steer = property(lambda self: self._wheel(L.STEER_ANGLE), doc="(N, 4) [rad]")
-    wheel_spin = property(lambda self: _read_only(self._fleet.wheel_s[:, :, L.SPIN]), doc="(N, 4) [rad]")
+    wheel_spin = property(lambda self: _read_only(self._fleet.wheel_s[..., L.SPIN]), doc="(N, 4) [rad]")
     controls = property(lambda self: _read_only(self._fleet.ctrl),
                         doc="(N, 5) the inputs held: throttle, brake, steer, handbrake, gear request")
+    handbrake = property(lambda self: _read_only(self._fleet.ctrl[..., L.HANDBRAKE]), doc="(N,) in [0, 1]")
+    gear_request = property(lambda self: _read_only(self._fleet.ctrl[..., L.GEAR]),
+                            doc="(N,) 0 automatic, −1 reverse, 1..n that gear")
     sim = property(lambda self: (self._fleet.flags & L.SIM) != 0, doc="(N,) bool: a sim-model car (a new array)")
     sim_cars = property(lambda self: _read_only(self._fleet.sim_idx), doc="(M,) int32: the sim cars, in row order")
 
     def _sim(self, buf: str, col: int) -> np.ndarray:
-        a = getattr(self._fleet, buf)
-        return _read_only(a[:, col] if a.ndim == 2 else a[:, :, col])
+        return _read_only(getattr(self._fleet, buf)[..., col])
 
     engine_rpm = property(lambda self: self._sim("sim_o", L.RPM), doc="(M,) [rpm]")
     clutch = property(lambda self: self._sim("sim_o", L.CLUTCH), doc="(M,) engagement in [0, 1]")

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import bitshox_ti as bs
+from bitshox_ti.state import FleetView
 
 SHARED = ("position", "orientation", "velocity", "angular_velocity", "wheel_center", "wheel_compression",
           "suspension_force", "lateral_force", "throttle_force", "brake_force", "wheel_steer", "wheel_spin")
@@ -59,3 +60,21 @@ def test_a_view_follows_the_fleet_a_snapshot_does_not(fleet):
     fleet.step(20)
     assert not np.array_equal(position.astype(np.float64), before.position)  # the live buffer moved on
     np.testing.assert_array_equal(position.astype(np.float64), fleet.state().position)
+
+
+def test_rows_keep_a_few_cars_fields_frame_by_frame(fleet):
+    """view.rows copies the buffer rows of some cars; FleetView.of_rows names their fields, and over
+    rows stacked frame by frame each field gets the frames' axis in front."""
+    cars, sim_rows = np.array([3, 0, 1]), np.array([1, 0])
+    frames = []
+    for _ in range(3):
+        frames.append((fleet.view.rows(cars, sim_rows), fleet.state()))
+        fleet.step(5)
+    stacked = FleetView.of_rows({k: np.array([f[0][k] for f in frames]) for k in frames[0][0]})
+    for k, (rows, state) in enumerate(frames):
+        one = FleetView.of_rows(rows)
+        np.testing.assert_array_equal(one.position.astype(np.float64), state.position[cars])
+        np.testing.assert_array_equal(stacked.wheel_compression[k], one.wheel_compression)
+        np.testing.assert_array_equal(stacked.engine_rpm[k].astype(np.float64), state.engine_rpm[[3, 1]])
+        np.testing.assert_array_equal(stacked.handbrake[k], fleet.ctrl[cars, 3])  # held over the frames
+    assert stacked.pose.shape == (3, 3, 7) and stacked.slip_ratio.shape == (3, 2, 4)

@@ -96,31 +96,36 @@ class TrackedFrames(ColumnBuffer):
         self.cars = np.array(self.track, np.int64)
         sim = view.sim
         self.sim_track = [j for j, i in enumerate(self.track) if sim[i]]  # positions in track
-        self.sim_cars = np.array([self.track[j] for j in self.sim_track], np.int64)
         # Their rows in the fleet's sim buffers (sim_cars is in fleet order).
-        self.sim_rows = np.searchsorted(view.sim_cars, self.sim_cars).astype(np.int64)
+        self.sim_rows = np.searchsorted(view.sim_cars, [self.track[j] for j in self.sim_track]).astype(np.int64)
 
     def add(self, time: float, step: int, view: FleetView, inputs: np.ndarray) -> None:
         """Buffer the frame: copies of the tracked cars' fields that are recorded, and ``inputs``
         ((T, 3) throttle, brake, steer)."""
-        row = {name: getattr(view, name)[self.cars] for name in TRACKED_FIELDS}
-        row["inputs"] = inputs
-        if self.sim_track:
-            rows = self.sim_rows
-            row.update({name: getattr(view, name)[rows] for name in SIM_FIELDS})
-            row["sim_controls"] = view.controls[self.sim_cars, 3:5]  # the controls' handbrake, gear request
-        self.append(time, step, row)
+        self.append(time, step, {**view.rows(self.cars, self.sim_rows), "inputs": inputs})
 
     def write(self, send: Send) -> None:
         """Send the buffered frames (if any) as one batch per entity."""
         if not self:
             return
-        indexes, cols = self.take()
+        indexes, rows = self.take()
+        cols = self._fields(rows)
         values = self._series(cols)
         for j, i in enumerate(self.track):
             self._write_car(send, indexes, cols, values, j, i + self.first)  # named by the car's index in the run
         for r, j in enumerate(self.sim_track):
             self._write_sim_car(send, indexes, cols, r, f"telemetry/car_{self.track[j] + self.first}")
+
+    def _fields(self, rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The recorded fields, (frames, T[, ...]), of the buffered rows (FleetView.rows, stacked)."""
+        view = FleetView.of_rows({k: v for k, v in rows.items() if k != "inputs"})
+        cols = {name: getattr(view, name) for name in TRACKED_FIELDS}
+        cols["inputs"] = rows["inputs"]
+        if self.sim_track:
+            cols.update({name: getattr(view, name) for name in SIM_FIELDS})
+            cols["sim_controls"] = np.stack([view.handbrake[:, self.sim_track], view.gear_request[:, self.sim_track]],
+                                            axis=-1)  # (frames, sim cars tracked, 2)
+        return cols
 
     @staticmethod
     def _series(cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
