@@ -12,6 +12,7 @@ import rerun.chunk as rc
 from simcar import sim_spec
 
 import bitshox_ti as bs
+from bitshox_ti.base.files import part_path
 from bitshox_ti.base.quat import rotate as _rotate
 from bitshox_ti.outputs import telemetry
 from bitshox_ti.outputs.telemetry import FORCE_SCALE, ROUTE_LIFT, Recording, terrain_mesh
@@ -364,11 +365,15 @@ def test_live_sinks_get_the_file_stream_frames_go_out_at_once_and_extras_log_at_
         rec.log(fleet)
     rec.log_entity("world/extra", rr.Points3D([[1.0, 2.0, 3.0]]))
     rec.stream.flush()
-    for p in (path, mirror):  # flush_every=1: every frame is written already, before close
+    # flush_every=1: every frame is written already, before close (the file under its part name
+    # until then: it appears at its own name complete or not at all)
+    assert not path.exists()
+    for p in (part_path(path), mirror):
         rows = sum(c.num_rows for c in rc.RrdReader(p).stream() if c.entity_path == "/telemetry/car_0/speed"
                    and not c.is_static)
         assert rows == 3
     rec.close()
+    assert path.exists() and not part_path(path).exists()
     a, b = _chunks(path), _chunks(mirror)
     assert set(a) == set(b)  # the live sink saw what the file holds, the scene logged before it included
     assert ("/world/terrain", True) in b

@@ -110,6 +110,7 @@ names); the constants named above, ``SERIES``, ``SIM_SERIES``, ``terrain_mesh``,
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -119,6 +120,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from ..base.files import part_path
 from ..fleet import Fleet
 from ..model.terrain import Terrain
 from ..state import FleetView
@@ -149,6 +151,8 @@ _SERIES_NAME = re.compile(r"^[A-Za-z0-9_.\-]+(/[A-Za-z0-9_.\-]+)*$")
 
 class Recording:
     """Writes a fleet run to a .rrd file: the static scene when made, then one frame per ``log``.
+    The file is written under a temporary name (``path`` + ``.part``) and renamed to ``path`` when
+    the recording is closed, so it appears complete or not at all.
 
     ``Recording(path, fleet, stage=None, track=(0,), class_names=None)``. ``stage`` (duck-typed, may
     be None) has ``.name``, ``.terrain`` and ``.route`` (``.points`` (M, 2) [m], ``.width`` [m],
@@ -197,6 +201,7 @@ class Recording:
         self._flush_every = flush_every  # None: the module's FLUSH_EVERY
         self._custom_blueprint = blueprint
         self.path = None if path is None else Path(path)
+        self._writing = None if path is None else part_path(self.path)  # renamed to path by close()
 
     def _set_cars(self, track: Iterable[int], class_names: Sequence[str] | None, field_specs: Sequence[Any],
                   field_n: int) -> None:
@@ -266,13 +271,13 @@ class Recording:
         title = f"stage {self.stage.name}" if self.stage is not None else "fleet"
         blueprint = self._custom_blueprint or default_blueprint(title, self._track_tabs, self._fleet_names)
         if self._live:  # the live sinks and the file get one stream (the scene logged so far included)
-            sinks = self._live + ([rr.FileSink(str(self.path))] if self.path is not None else [])
+            sinks = self._live + ([rr.FileSink(str(self._writing))] if self.path is not None else [])
             self.stream.set_sinks(*sinks)
             # Made active, not only the default: a viewer still showing an earlier session's layout
             # switches to this one.
             self.stream.send_blueprint(blueprint, make_active=True, make_default=True)
         else:
-            self.stream.save(self.path, default_blueprint=blueprint)
+            self.stream.save(self._writing, default_blueprint=blueprint)
         self._saved = True
 
     def _set_time(self) -> None:
@@ -373,6 +378,8 @@ class Recording:
             if not self._live:
                 raise
         self.stream.disconnect()
+        if self.path is not None:
+            os.replace(self._writing, self.path)
 
     def __enter__(self) -> "Recording":
         return self

@@ -13,14 +13,13 @@ and writes their outcomes under their global indices (see ``bitshox_ti.runs.shar
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from ..base.files import part_path, write_json
+from ..base.files import write_json
 from ..fleet import Fleet
 from ..kernels import runtime
 from ..model.spec import CarSpec
@@ -162,18 +161,18 @@ class Run:
             return
         from ..outputs.telemetry import Recording
 
-        part = part_path(Path(opts.record))
+        path = Path(opts.record)
         if shard is not None:
             recording_id = opts.recording_id
             if recording_id is None:
                 recording_id = derive_recording_id(run_facts(
                     self.stage, self.field_specs, self.field_names, self.seed, opts.seconds, self.fleet.dt,
                     self.laps, self.driver, opts.record_hz, self.track, shard.count))
-            self.recording = Recording(part, self.fleet, stage=self.stage, track=self.track,
+            self.recording = Recording(path, self.fleet, stage=self.stage, track=self.track,
                                        class_names=self.field_names, recording_id=recording_id, shard=shard,
                                        field_specs=self.field_specs)
         else:
-            self.recording = Recording(part, self.fleet, stage=self.stage, track=self.track, class_names=self.names,
+            self.recording = Recording(path, self.fleet, stage=self.stage, track=self.track, class_names=self.names,
                                        recording_id=opts.recording_id)
 
     def close_outputs(self) -> None:
@@ -182,8 +181,7 @@ class Run:
         if self.recording is not None:
             if self.interrupted:
                 self.recording.event(f"run interrupted at t = {self.fleet.time:.2f} s", level="WARN")
-            self.recording.close()
-            os.replace(part_path(Path(opts.record)), opts.record)
+            self.recording.close()  # and renamed from its part name
         if self.log is not None:
             self.log.save(opts.control_log)
         if opts.progress is not None:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -124,11 +123,10 @@ class DriveSession:
         viewer with the drive layout; None with neither."""
         if self.record is None and self.viewer is None:
             return None
-        from ...base.files import part_path
         from ...outputs.telemetry import Recording
 
         stage, viewer, names = self.stage, self.viewer, self.names
-        return Recording(part_path(self.record) if self.record is not None else None, self.fleet, stage=stage,
+        return Recording(self.record, self.fleet, stage=stage,
                          track=[0], class_names=names, application_id=APPLICATION_ID,
                          live=[viewer.sink()] if viewer is not None else None,
                          flush_every=1 if viewer is not None else None,
@@ -156,15 +154,11 @@ class DriveSession:
             self.log_frame()
 
     def close_recording(self) -> None:
-        """The recording's last event, closed, and renamed from its part name."""
+        """The recording's last event, and closed (which renames it from its part name)."""
         if self.recording is None:
             return
-        from ...base.files import part_path
-
         self.recording.event(f"session ended at t = {self.fleet.time:.2f} s ({self.reason})")
         self.recording.close()
-        if self.record is not None:
-            os.replace(part_path(self.record), self.record)
 
     def summary(self, wall: float, paced: float) -> dict:
         """What the session did: its times and pacing, how it ended, and car 0's drive."""
