@@ -11,8 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .drivers import Driver
+from .drivers import DEFAULT_CONTROL_HZ, Driver
 from .shard import Shard
+from .trajectory import check_trajectory_hz
 
 
 def check_seconds(name: str, value) -> None:
@@ -51,6 +52,8 @@ class RunOptions:
     shard: Shard | tuple[int, int] | None = None  # simulate only this block of the field
     recording_id: str | None = None  # the recording's Rerun id
     collisions: bool = True  # car-to-car contact (a resumed run keeps its checkpoint's)
+    trajectory: str | Path | None = None  # the trajectories to write (.parquet, runs/trajectory.py)
+    trajectory_hz: float = 1.0  # [Hz] trajectory samples per simulated second, at most the control rate
 
     def validate(self) -> RunOptions:
         """ValueError naming the first setting that is not allowed; the options otherwise."""
@@ -59,6 +62,8 @@ class RunOptions:
         every = self.checkpoint_every
         if every is not None and not (math.isfinite(every) and every > 0):  # NumPy scalars welcome
             raise ValueError(f"checkpoint_every={every!r}: must be a positive number of simulated seconds")
+        if self.trajectory is not None:
+            check_trajectory_hz(self.trajectory_hz, getattr(self.driver, "control_hz", DEFAULT_CONTROL_HZ))
         if not isinstance(self.collisions, (bool, np.bool_)):
             raise ValueError(f"collisions={self.collisions!r}: must be True or False")
         return self

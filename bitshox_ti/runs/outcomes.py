@@ -62,6 +62,7 @@ class Outcomes:
         self.position = np.zeros(n)  # [m] route position (unwrapped on closed routes)
         self.out = np.zeros(n, bool)  # out of the race: rolled, off the terrain or diverged
         self.off_road = np.zeros(n, bool)  # off the road now
+        self.acceleration = np.zeros((n, 3))  # [m/s²] Δv / Δt over the last update's interval
         self.elapsed = 0.0
         self.tracker = tracker or RouteTracker(self.route, self.start_s)
         self._s = None  # route position at the last update [m]
@@ -72,8 +73,8 @@ class Outcomes:
     _ARRAYS = ("distance", "progress", "finished", "finish_time", "max_speed", "max_lateral_acceleration",
                "time_off_road", "rolled", "off_terrain", "diverged", "rolled_time", "start_time", "position",
                "out", "off_road", "_lap_start")
-    # Arrays a checkpoint written before car-to-car contact lacks (its cars touched nobody): zero.
-    _SINCE_CONTACT = ("collisions", "max_collision_speed")
+    # Arrays a checkpoint written before car-to-car contact (or trajectories) lacks: zero.
+    _SINCE_CONTACT = ("collisions", "max_collision_speed", "acceleration")
 
     def state_dict(self) -> dict:
         """Everything a resumed run needs to continue these outcomes exactly (for checkpoints)."""
@@ -119,7 +120,8 @@ class Outcomes:
             self.elapsed = t
             self.time_off_road += np.where(running & self.off_road, dt, 0.0)
             left = quat.rotate(state.orientation, np.array([0.0, 1.0, 0.0]))
-            a_lat = np.abs(np.einsum("ij,ij->i", (state.velocity - self._vel) / dt, left))
+            self.acceleration = (state.velocity - self._vel) / dt
+            a_lat = np.abs(np.einsum("ij,ij->i", self.acceleration, left))
             self.max_lateral_acceleration = np.maximum(self.max_lateral_acceleration, np.where(running, a_lat, 0.0))
             events += self._crossings(self._s, s, self._t, t)
         self.max_speed = np.maximum(self.max_speed, np.where(self.finished, 0.0, speed))

@@ -30,6 +30,7 @@ from .outcomes import Outcomes
 from .shard import recording_id as derive_recording_id
 from .start import StartField
 from .summary import run_facts, run_summary
+from .trajectory import Trajectories
 
 # What a progress bar shows while run's first step compiles the kernels (its progress dict's
 # ``compiling``): seconds with Taichi's offline cache warm, up to a minute with it empty.
@@ -101,7 +102,7 @@ class Run:
         self._check_track()
         self._setup_driver_and_outcomes(saved)
         self.resumed = saved is not None
-        self.log = self.recording = self.contact_sink = None  # open_outputs
+        self.log = self.recording = self.contact_sink = self.trajectories = None  # open_outputs
         self.interrupted, self.compiled_at, self.wall = False, None, 0.0  # loop
 
     # -- the field -------------------------------------------------------------------------------
@@ -164,6 +165,10 @@ class Run:
         """The recording (under its temporary name) and the control log, if asked for."""
         opts, shard = self.opts, self.shard
         self.log = ControlLog() if opts.control_log else None
+        if opts.trajectory:
+            self.trajectories = Trajectories(opts.trajectory, hz=opts.trajectory_hz, control_hz=self.driver.control_hz,
+                                             stage=self.stage, start=self.start, names=self.names, first=self.first,
+                                             field=self.field)
         if not opts.record:
             return
         from ..outputs.telemetry import Recording
@@ -194,6 +199,8 @@ class Run:
             self.recording.close()  # and renamed from its part name
         if self.log is not None:
             self.log.save(opts.control_log)
+        if self.trajectories is not None:
+            self.trajectories.close()
         if opts.progress is not None:
             opts.progress(self._progress(self.wall))
 
@@ -214,6 +221,7 @@ class Run:
             state = fleet.state()
             if not self.resumed:
                 self.outcomes.update(fleet.time, state)
+            self._sample(state)
             if opts.progress is not None and not fleet.kernels_compiled:
                 opts.progress(self._progress(time.perf_counter() - wall0, compiling=True))
             while fleet.steps < total:
@@ -231,6 +239,7 @@ class Run:
                     self.compiled_at = (time.perf_counter(), fleet.steps)
                 if fleet.steps % per_control == 0 or fleet.steps == total:
                     state = self.start.after_control_step(fleet, self.outcomes, recording)
+                    self._sample(state)
                 else:
                     state = fleet.state()
                 now = time.perf_counter()
@@ -253,6 +262,10 @@ class Run:
         self.outcomes.contact_events(*events)
         if self.contact_sink is not None:
             self.contact_sink(fleet.dt, *events)
+
+    def _sample(self, state) -> None:
+        if self.trajectories is not None:
+            self.trajectories.after_control_step(self.fleet.time, state, self.outcomes)
 
     def _control(self, state) -> None:
         fleet = self.fleet

@@ -41,6 +41,9 @@ class StartField:
         x, y, yaw = (a[first:first + n] for a in spawn)
         fleet.place(x, y, yaw)
         slot_mate = np.arange(n) - getattr(stage, "start_slots", n)
+        if hasattr(stage, "waves"):  # a spread start has one wave, however many cars
+            wave = stage.waves(field_cars if field_cars is not None else n)[1][first:first + n]
+            slot_mate = np.where(wave > 0, slot_mate, -1)
         waiting = slot_mate >= 0
         if waiting.any():  # on the slot of the car before them, so out of its way
             fleet.park(np.flatnonzero(waiting), solid=False)

@@ -49,6 +49,10 @@ def add_parser(sub) -> None:
                    help="recorded frames per simulated second (default 30)")
     r.add_argument("--track", default="0", metavar="0,3,7", help="cars with detailed telemetry (default 0)")
     r.add_argument("--summary", metavar="OUT.json", help="write the JSON summary of every car's run")
+    r.add_argument("--trajectory", metavar="OUT.parquet",
+                   help="write every car's trajectory (time, car, position, speed, road, lane, ...) as Parquet")
+    r.add_argument("--trajectory-hz", type=positive_float("--trajectory-hz", 1000.0), default=1.0,
+                   help="trajectory samples per simulated second (default 1; at most the control rate)")
     r.add_argument("--log-controls", metavar="OUT.npz", help="save the applied controls (for --driver replay:FILE)")
     r.add_argument("--checkpoint-every", type=positive_float("--checkpoint-every", 86400.0), metavar="S",
                    help="save the whole run every S simulated seconds to --checkpoint")
@@ -103,6 +107,7 @@ def cmd_run(args) -> int:
     check_physics_hz(args.hz)
     check_output("--record", args.record, ".rrd")
     check_output("--summary", args.summary, ".json")
+    check_output("--trajectory", args.trajectory, ".parquet")
     check_output("--log-controls", args.log_controls, ".npz")
     if args.checkpoint_every is not None:
         check_output("--checkpoint", args.checkpoint, ".npz")
@@ -131,7 +136,8 @@ def cmd_run(args) -> int:
                      checkpoint=args.checkpoint if args.checkpoint_every else None,
                      checkpoint_every=args.checkpoint_every, resume=args.resume,
                      meta={"cli": {key: getattr(args, key) for key in RUN_SETUP}},
-                     shard=shard, recording_id=args.recording_id, collisions=args.collisions)
+                     shard=shard, recording_id=args.recording_id, collisions=args.collisions,
+                     trajectory=args.trajectory, trajectory_hz=args.trajectory_hz)
     finally:
         if progress is not None:
             progress.close()
@@ -194,6 +200,8 @@ def report(result: dict, args) -> None:
         print(f"  recording: {args.record}   (open it: bitshox view {args.record})")
     if args.summary:
         print(f"  summary:   {args.summary}")
+    if args.trajectory:
+        print(f"  trajectories: {args.trajectory}   (plots: bitshox traffic-report {args.trajectory})")
 
 
 def cmd_merge_summaries(args) -> int:
