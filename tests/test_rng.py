@@ -47,3 +47,12 @@ def test_uniform_range_and_moments():
 def test_negative_and_huge_seeds_wrap():
     idx = np.arange(10)
     assert np.array_equal(rng.uniform(-1, 0, idx), rng.uniform(2**64 - 1, 0, idx))
+
+
+def test_normal_is_standard_normal_and_a_pure_function():
+    idx = np.arange(200_000)
+    z = rng.normal(3, 2, idx)
+    assert abs(z.mean()) < 0.01 and abs(z.std() - 1.0) < 0.01
+    assert abs((z > 1.959964).mean() - 0.025) < 0.002  # the normal's upper 2.5 % tail
+    np.testing.assert_array_equal(rng.normal(3, 2, idx[::-7]), z[::-7])
+    assert not np.array_equal(rng.normal(3, 3, idx[:10]), z[:10])

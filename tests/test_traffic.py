@@ -87,3 +87,35 @@ def test_parameters_per_car_from_python_and_toml(tmp_path):
     assert cli_args.make_driver(f"traffic:{good}", Args).top_speed == 12.0
     with pytest.raises(cli_args.UsageError, match="unknown key"):
         cli_args.make_driver(f"traffic:{bad}", Args)
+
+
+def test_driver_noise_is_an_ornstein_uhlenbeck_process_of_each_car():
+    """ξ ← ρ·ξ + σ·√(1 − ρ²)·η keeps the stationary standard deviation σ and the lag-k
+    autocorrelation ρ^k, ρ = exp(−Δt/τ); each car's draws depend on (seed, car, step) only, so a
+    shard's cars get the noise they get in the whole field."""
+    n, sigma, tau, hz = 24, 0.3, 1.0, 10.0
+    fleet = bs.Fleet(RING.terrain, [bs.CarSpec.preset("family")] * n)
+    fleet.place(*RING.spawn(n, seed=0))
+    whole = TrafficDriver(noise=sigma, noise_time=tau, control_hz=hz, seed=5)
+    whole.reset(fleet, RING)
+    part = whole.for_cars(range(12, 22), n)
+    part.reset(bs.Fleet(RING.terrain, [bs.CarSpec.preset("family")] * 10), RING)
+    xi = []
+    for k in range(3000):
+        whole.advance_noise(k / hz)
+        part.advance_noise(k / hz)
+        np.testing.assert_array_equal(part.xi, whole.xi[12:22])
+        xi.append(whole.xi.copy())
+    xi = np.array(xi)
+    first, xi = xi[0], xi[100:]  # past the start from ξ = 0
+    rho = np.exp(-1.0 / (hz * tau))
+    assert xi.std() == pytest.approx(sigma, rel=0.05)
+    lag = 5
+    corr = (xi[lag:] * xi[:-lag]).mean() / xi.var()
+    assert corr == pytest.approx(rho**lag, abs=0.05)
+    other = TrafficDriver(noise=sigma, noise_time=tau, control_hz=hz, seed=6)
+    other.reset(fleet, RING)
+    other.advance_noise(0.0)
+    assert not np.allclose(other.xi, first)  # another seed, other draws
+    with pytest.raises(ValueError, match="noise=-1"):
+        TrafficDriver(noise=-1.0)

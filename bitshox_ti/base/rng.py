@@ -26,3 +26,11 @@ def uniform(seed: int, stream: int, index, low: float = 0.0, high: float = 1.0) 
     h = splitmix(np.asarray(index, dtype=np.uint64) ^ key[0])
     u = (h >> np.uint64(11)).astype(np.float64) * (1.0 / 2**53)
     return low + (high - low) * u
+
+
+def normal(seed: int, stream: int, index) -> np.ndarray:
+    """Standard normal floats for each integer in ``index``: Box–Muller of two uniforms of the
+    streams 2·stream and 2·stream + 1 (so distinct streams never share draws)."""
+    u1 = uniform(seed, 2 * stream, index)
+    u2 = uniform(seed, 2 * stream + 1, index)
+    return np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * np.pi * u2)

@@ -387,9 +387,7 @@ class AutopilotDriver(Driver):
         finished = (progress >= self.finish_s) if not route.closed else np.zeros(self.n, bool)
         v_target = self.following(live, state, progress, lateral, speed, v_target, finished, a_brake)
         v_target = np.where(finished[live], 0.0, v_target)
-        error = v_target - v
-        throttle[live] = np.clip(0.5 * error, 0.0, 1.0)
-        brake[live] = np.clip(-0.4 * (error + 0.5), 0.0, 1.0)
+        throttle[live], brake[live] = self.pedals(v_target, v)
         mask = state.sim[live]
         if mask.any():  # traction control (class docstring); classic cars' rows are left as they are
             sim, v_sim = live[mask], np.abs(v[mask])[:, None]
@@ -410,6 +408,12 @@ class AutopilotDriver(Driver):
             countersteer = np.clip(beta / np.maximum(self.max_steer[sim], 1e-6), -1.0, 1.0)
             steer[sim] = (1.0 - sliding) * steer[sim] + sliding * countersteer
         return throttle, brake, steer
+
+    def pedals(self, v_target, v):
+        """(throttle, brake) towards v_target [m/s] from the forward speed v: proportional to the
+        speed error, coasting (neither pedal) within 0.5 m/s above the target."""
+        error = v_target - v
+        return np.clip(0.5 * error, 0.0, 1.0), np.clip(-0.4 * (error + 0.5), 0.0, 1.0)
 
     def blocking(self, state, finished) -> np.ndarray:
         """(n,) the cars in the way of those behind them: with car-to-car contact every car on the

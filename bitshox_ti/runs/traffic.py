@@ -5,10 +5,20 @@ the IDM (runs/idm.py): each control step, the car's acceleration a = IDM(v, v0, 
 nearest car ahead in its lane (s bumper to bumper, Δv = v − v_ahead), with desired speed
 v0 = min(road limit, ``desired_speed``) × the car's pace, capped by the speed the road's curves
 allow (the autopilot's preview). The pedals follow a speed target v + a·τ (τ = ``RESPONSE``) through
-the autopilot's throttle and brake law, so the car's acceleration tracks the IDM's approximately
-(the car's own drive, brakes and tires limit it).
+the autopilot's throttle and brake law (``pedals``: a car asked to stop brakes to a standstill and
+holds it), so the car's acceleration tracks the IDM's approximately (the car's own drive, brakes
+and tires limit it).
 
 Every IDM parameter is per car: a scalar for all, or an (n,) array.
+
+Driver noise (``noise`` σ [m/s²], off by default): each car's acceleration is the IDM's plus its
+own noise ξ, an Ornstein–Uhlenbeck process of standard deviation σ and correlation time
+``noise_time`` τ, advanced once per control step Δt: ξ ← ρ·ξ + σ·√(1 − ρ²)·η, ρ = exp(−Δt/τ), η a
+standard normal from a hash of (seed, car, control step) (reproducible, whatever the threads or
+shards). Human drivers' accelerations scatter about any car-following law; Treiber & Kesting
+("The Intelligent Driver Model with stochasticity", ISTTT 22, 2017, arXiv:1708.06952) show that
+such noise is what turns a marginally stable uniform flow into the waves of the ring-road
+experiment within minutes.
 
 This is the first part of issue #19's traffic driver (one road: the stage's route); lane changes
 (MOBIL), junctions, lights and routes through a network follow with road networks.
@@ -20,26 +30,37 @@ import dataclasses
 
 import numpy as np
 
+from ..base import rng
 from .drivers import DEFAULT_CONTROL_HZ, AutopilotDriver
 from .idm import IDMParams, idm_acceleration
 
 RESPONSE = 0.6  # [s] τ: the speed target is v + a·τ
+STOP_SPEED = 0.05  # [m/s] a speed target below this is a stop: the brake is held
+HOLD_BRAKE = 0.3  # the brake pedal held at a stop (keeps a car still on a slope)
+NOISE_STREAM = 2  # rng stream of the driver noise (stream 1: the autopilot's paces)
 
 
 class TrafficDriver(AutopilotDriver):
     """IDM car-following along the stage's route (module docstring). ``idm``: the parameters,
     each field a scalar or one value per car; ``desired_speed`` [m/s] where the road has no limit
-    (× the car's pace, a hash of (seed, car) in [0.85, 1])."""
+    (× the car's pace, a hash of (seed, car) in [0.85, 1]); ``noise`` [m/s²] and ``noise_time`` [s]:
+    the driver noise (module docstring), off at noise = 0."""
 
-    def __init__(self, *, idm: IDMParams | None = None, desired_speed: float = 30.0, seed: int = 0,
-                 control_hz: float = DEFAULT_CONTROL_HZ):
+    def __init__(self, *, idm: IDMParams | None = None, desired_speed: float = 30.0, noise: float = 0.0,
+                 noise_time: float = 2.0, seed: int = 0, control_hz: float = DEFAULT_CONTROL_HZ):
         super().__init__(seed=seed, top_speed=desired_speed, control_hz=control_hz)
         self.idm = validate_per_car(idm or IDMParams())
+        if not (isinstance(noise, (int, float)) and np.isfinite(noise) and noise >= 0):
+            raise ValueError(f"noise={noise!r}: must be a number >= 0 [m/s²]")
+        if not (isinstance(noise_time, (int, float)) and np.isfinite(noise_time) and noise_time > 0):
+            raise ValueError(f"noise_time={noise_time!r}: must be a number > 0 [s]")
+        self.noise, self.noise_time = float(noise), float(noise_time)
 
     @classmethod
     def load(cls, path, *, seed: int = 0, control_hz: float = DEFAULT_CONTROL_HZ) -> "TrafficDriver":
         """A traffic driver from a TOML file of IDM parameters (IDMParams' fields, each a number or a
-        list of one per car) and ``desired_speed`` (a number); missing keys keep their defaults."""
+        list of one per car), ``desired_speed``, ``noise`` and ``noise_time`` (numbers); missing keys
+        keep their defaults."""
         import tomllib
 
         from ..base.files import open_data_file
@@ -47,12 +68,13 @@ class TrafficDriver(AutopilotDriver):
         with open_data_file(path, "traffic driver file") as fh:
             table = tomllib.load(fh)
         fields = {f.name for f in dataclasses.fields(IDMParams)}
+        scalars = ("desired_speed", "noise", "noise_time")
         for key in table:
-            if key not in fields | {"desired_speed"}:
-                raise ValueError(f"{path}: unknown key {key!r}; allowed: desired_speed, {', '.join(sorted(fields))}")
+            if key not in fields | set(scalars):
+                raise ValueError(f"{path}: unknown key {key!r}; allowed: {', '.join(scalars + tuple(sorted(fields)))}")
         idm = {k: (np.asarray(v, float) if isinstance(v, list) else v) for k, v in table.items() if k in fields}
         try:
-            return cls(idm=IDMParams(**idm), desired_speed=table.get("desired_speed", 30.0), seed=seed,
+            return cls(idm=IDMParams(**idm), **{k: table[k] for k in scalars if k in table}, seed=seed,
                        control_hz=control_hz)
         except (TypeError, ValueError) as e:
             raise ValueError(f"{path}: {e}") from None
@@ -61,12 +83,41 @@ class TrafficDriver(AutopilotDriver):
         super().reset(fleet, stage, tracker=tracker)
         self.per_car = {f.name: per_car(getattr(self.idm, f.name), self.n, f.name)
                         for f in dataclasses.fields(IDMParams)}
+        self.xi = np.zeros(self.n)  # [m/s²] each car's driver noise
+
+    def state_dict(self) -> dict:
+        return {**super().state_dict(), "xi": self.xi}
+
+    def load_state_dict(self, d: dict) -> None:
+        super().load_state_dict(d)
+        self.xi = np.array(d.get("xi", np.zeros(self.n)))
+
+    def controls(self, t, state):
+        if self.noise > 0:
+            self.advance_noise(t)
+        return super().controls(t, state)
+
+    def advance_noise(self, t: float) -> None:
+        """ξ one control step on (module docstring); η from (seed, global car, control step)."""
+        step = np.uint64(round(t * self.control_hz))
+        cars = np.arange(self.n) if self.car_index is None else self.car_index
+        eta = rng.normal(self.seed, NOISE_STREAM, cars.astype(np.uint64) + (step << np.uint64(32)))
+        rho = np.exp(-1.0 / (self.control_hz * self.noise_time))
+        self.xi = rho * self.xi + self.noise * np.sqrt(1.0 - rho * rho) * eta
 
     def for_cars(self, cars, field):
         d = super().for_cars(cars, field)
         d.idm = IDMParams(**{f.name: slice_per_car(getattr(self.idm, f.name), cars, field)
                              for f in dataclasses.fields(IDMParams)})
         return d
+
+    def pedals(self, v_target, v):
+        """The autopilot's pedals, but a car asked to stop stops: the coasting band above the target
+        (0.5 m/s) shrinks to the target itself, and below STOP_SPEED the brake is held at least at
+        HOLD_BRAKE (else a queue would creep into its leader at the band's 0.5 m/s)."""
+        error = v_target - v
+        brake = np.clip(-0.4 * (error + np.minimum(0.5, v_target)), 0.0, 1.0)
+        return np.clip(0.5 * error, 0.0, 1.0), np.where(v_target < STOP_SPEED, np.maximum(brake, HOLD_BRAKE), brake)
 
     def following(self, live, state, progress, lateral, speed, v_road, finished, a_brake):
         """The IDM's speed target for the ``live`` cars: v + a·τ, a from the car ahead in its lane."""
@@ -75,7 +126,7 @@ class TrafficDriver(AutopilotDriver):
         ahead, gap = self.leaders(live, progress, lateral, self.blocking(state, finished))
         closing = np.where(np.isfinite(gap), speed - speeds[ahead], 0.0)
         p = IDMParams(**{k: v[live] for k, v in self.per_car.items()})
-        a = idm_acceleration(speed, np.maximum(v_road, 0.1), gap, closing, p)
+        a = idm_acceleration(speed, np.maximum(v_road, 0.1), gap, closing, p) + self.xi[live]
         return np.maximum(speed + a * RESPONSE, 0.0)
 
 
