@@ -3,7 +3,15 @@
 import numpy as np
 import pytest
 
-from bitshox_ti.runs.idm import IDMParams, MOBILParams, desired_gap, equilibrium_gap, idm_acceleration, mobil_change
+from bitshox_ti.runs.idm import (
+    IDMParams,
+    MOBILParams,
+    desired_gap,
+    equilibrium_gap,
+    equilibrium_speed,
+    idm_acceleration,
+    mobil_change,
+)
 
 P = IDMParams()
 
@@ -58,3 +66,13 @@ def test_mobil_changes_only_when_safe_and_worth_it():
 def test_bad_idm_parameters_are_refused_by_name(field, value):
     with pytest.raises(ValueError, match=field):
         IDMParams(**{field: value}).validate()
+
+
+def test_equilibrium_speed_inverts_the_equilibrium_gap():
+    rng = np.random.default_rng(4)
+    v0 = rng.uniform(5.0, 40.0, 500)
+    v = v0 * rng.uniform(0.0, 0.999, 500)
+    gap = equilibrium_gap(v, v0, P)
+    np.testing.assert_allclose(equilibrium_speed(gap, v0, P), v, rtol=1e-9, atol=1e-9)
+    assert (equilibrium_speed(np.array([0.5, P.min_gap]), 20.0, P) == 0.0).all()  # closer than s0: standing
+    assert (equilibrium_speed(1e9, v0, P) < v0).all()

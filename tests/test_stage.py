@@ -225,7 +225,7 @@ def test_spawn_grid_order_jitter_and_limits(loaded):
     with pytest.raises(ValueError, match=r"seed=-2: must be an integer >= 0"):
         stage.spawn(3, seed=-2)
     spread = dataclasses.replace(stage, spawn_layout="spread")
-    with pytest.raises(ValueError, match=r"n=400: 400 cars spread over 680 m"):
+    with pytest.raises(ValueError, match=r"stage proving_ground: 400 cars spread over 680 m of road × 3 lanes .* allows at most 225 cars"):
         spread.spawn(400)
 
 

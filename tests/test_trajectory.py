@@ -82,8 +82,7 @@ def test_a_ring_run_writes_each_car_at_each_sample(tmp_path):
     driven = 0.25 * (speed[1:] + speed[:-1])  # trapezoid over 0.5 s
     assert distance[-1].min() > 5.0
     np.testing.assert_allclose(np.diff(distance, axis=0).sum(axis=0), driven.sum(axis=0), rtol=0.05)
-    accel = np.array(t["acceleration"], float).reshape(13, 8)
-    assert accel[1:4].mean() > 0.3  # pulling away from rest
+    assert speed[0].min() > 1.0  # a spread start moves from the first step
     meta = json.loads(pq.read_schema(path).metadata[b"bitshox"])
     assert meta["hz"] == 2.0 and meta["roads"][0]["length"] == pytest.approx(RING.route.length)
 
@@ -95,10 +94,13 @@ def test_waiting_cars_are_not_on_the_road(tmp_path):
     path = tmp_path / "g.parquet"
     run(stage, [bs.CarSpec.preset("family")] * n, seconds=0.5, driver=bs.AutopilotDriver(),
            trajectory=path, trajectory_hz=10.0)
-    t = pq.read_table(path, columns=["time", "car", "distance"]).to_pydict()
-    first = np.array(t["car"])[np.array(t["time"]) == 0.0]
+    t = pq.read_table(path, columns=["time", "car", "distance", "acceleration"]).to_pydict()
+    time = np.array(t["time"])
+    first = np.array(t["car"])[time == 0.0]
     np.testing.assert_array_equal(first, np.arange(stage.start_slots))
     assert max(t["distance"]) < 0.0  # the grid stands behind the start line
+    front = (time > 0.2) & (np.array(t["car"]) == 0)
+    assert np.array(t["acceleration"])[front].min() > 0.5  # the front row pulls away from rest
 
 
 def test_the_sample_rate_is_at_most_the_control_rate(tmp_path):

@@ -340,6 +340,22 @@ class AutopilotDriver(Driver):
     def state_dict(self) -> dict:
         return {"lane": self.lane}  # the route tracker is saved with the outcomes it is shared with
 
+    def start_speeds(self, stage, s, gap, index) -> np.ndarray:
+        """(n,) [m/s] the speeds of a spread start's cars at their first step (``StartField.place``):
+        at road positions ``s`` [m] with ``gap`` [m] to the car ahead in their lane (bumper to bumper),
+        cars ``index`` (global): the road speed (``road_speed``), no faster than keeps the gap
+        GAP_MIN + HEADWAY·v."""
+        pace = rng.uniform(self.seed, 1, index, 0.85, 1.0)
+        following = np.maximum(np.asarray(gap, float) - self.GAP_MIN, 0.0) / self.HEADWAY
+        return np.minimum(self.road_speed(stage.route, s, pace), following)
+
+    def road_speed(self, route, s, pace) -> np.ndarray:
+        """(n,) [m/s] a car's speed on a free road at route positions s on dry tarmac: pace × top
+        speed, the speed limit there and the corner speed √(A_LAT·pace/|κ|)."""
+        kappa, limit = route.sample(np.stack([route.curvature, route.speed_limit], axis=1), s).T
+        corner = np.sqrt(self.A_LAT * pace / np.maximum(np.abs(kappa), 1e-6))
+        return np.minimum.reduce([self.top_speed * pace, limit, corner])
+
     def load_state_dict(self, d: dict) -> None:
         self.lane = np.array(d["lane"])
 

@@ -89,6 +89,18 @@ def equilibrium_gap(v, v0, p: IDMParams):
     return (p.min_gap + v * p.time_headway) / np.sqrt(1.0 - (v / v0) ** p.exponent)
 
 
+def equilibrium_speed(gap, v0, p: IDMParams, iterations: int = 60):
+    """The inverse of equilibrium_gap: the speed v in [0, v0) at which s_e(v) = ``gap`` [m] (0 for
+    a gap ≤ s0), by bisection (s_e grows with v, from s0 at v = 0 to ∞ at v0), to v0·2^−iterations."""
+    gap, v0 = np.broadcast_arrays(np.asarray(gap, float), np.asarray(v0, float))
+    lo, hi = np.zeros(gap.shape), v0.copy()
+    for _ in range(iterations):
+        v = 0.5 * (lo + hi)
+        wide = equilibrium_gap(v, v0, p) > gap
+        lo, hi = np.where(wide, lo, v), np.where(wide, v, hi)
+    return np.where(gap > p.min_gap, lo, 0.0)
+
+
 def mobil_change(a_self, a_self_new, a_new_follower, a_new_follower_new, a_old_follower, a_old_follower_new,
                  p: MOBILParams, bias=0.0):
     """Whether each car changes lane by MOBIL: safe, ã_n ≥ −b_safe (eq. 2), and worth it,

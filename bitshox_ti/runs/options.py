@@ -52,6 +52,8 @@ class RunOptions:
     shard: Shard | tuple[int, int] | None = None  # simulate only this block of the field
     recording_id: str | None = None  # the recording's Rerun id
     collisions: bool = True  # car-to-car contact (a resumed run keeps its checkpoint's)
+    start: str | None = None  # "grid" | "spread": the stage's start, or another (Stage.with_start)
+    density: float | None = None  # [cars/km/lane] a spread start's density (None: even over the road)
     trajectory: str | Path | None = None  # the trajectories to write (.parquet, runs/trajectory.py)
     trajectory_hz: float = 1.0  # [Hz] trajectory samples per simulated second, at most the control rate
 
@@ -62,6 +64,8 @@ class RunOptions:
         every = self.checkpoint_every
         if every is not None and not (math.isfinite(every) and every > 0):  # NumPy scalars welcome
             raise ValueError(f"checkpoint_every={every!r}: must be a positive number of simulated seconds")
+        if self.start not in (None, "grid", "spread"):
+            raise ValueError(f"start={self.start!r}: must be 'grid' or 'spread' (or None: the stage's own)")
         if self.trajectory is not None:
             check_trajectory_hz(self.trajectory_hz, getattr(self.driver, "control_hz", DEFAULT_CONTROL_HZ))
         if not isinstance(self.collisions, (bool, np.bool_)):

@@ -87,6 +87,8 @@ class Run:
     outcomes), the outputs (recording, control log), the loop, the summary."""
 
     def __init__(self, stage, specs: Sequence[CarSpec] | None, opts: RunOptions):
+        if opts.start is not None or opts.density is not None:
+            stage = stage.with_start(opts.start, opts.density)
         self.stage, self.opts = stage, opts
         specs = None if specs is None else list(specs)
         self.shard = opts.field_shard(specs)
@@ -117,7 +119,8 @@ class Run:
         self.names = names[block.start:block.stop]
         self.seed, self.laps = opts.seed, opts.laps
         self.fleet = Fleet(self.stage.terrain, specs[block.start:block.stop], dt=opts.dt, collisions=opts.collisions)
-        self.start = StartField.place(self.fleet, self.stage, self.seed, field_cars=len(specs), first=block.start)
+        self.start = StartField.place(self.fleet, self.stage, self.seed, field_cars=len(specs), first=block.start,
+                                      driver=opts.driver)
 
     def _resume_field(self, saved: dict) -> None:
         opts = self.opts

@@ -30,24 +30,37 @@ class StartField:
 
     @classmethod
     def place(cls, fleet: Fleet, stage, seed: int, field_cars: int | None = None,
-              first: int = 0) -> StartField:
+              first: int = 0, driver=None) -> StartField:
         """Put the fleet's cars on their slots of a field of ``field_cars`` (default the fleet's; a
         shard's cars, from ``first`` on, stand where they stand in the whole field) and park those
-        that wait. A shard's car whose slot mate is in another shard has none here: it starts at once."""
+        that wait. A shard's car whose slot mate is in another shard has none here: it starts at once.
+        A spread start's cars move from the first step, at ``driver.start_speeds`` for their gap
+        (the driver of the whole field; drivers without it start them at rest)."""
         n = fleet.n_cars
+        field = field_cars if field_cars is not None else n
         if fleet.collisions and hasattr(stage, "check_room"):
             stage.check_room(fleet.specs)
-        spawn = stage.spawn(field_cars if field_cars is not None else n, seed=seed)
+        spawn = stage.spawn(field, seed=seed)
         x, y, yaw = (a[first:first + n] for a in spawn)
-        fleet.place(x, y, yaw)
+        fleet.place(x, y, yaw, speed=cls.start_speeds(fleet, stage, driver, field, first))
         slot_mate = np.arange(n) - getattr(stage, "start_slots", n)
         if hasattr(stage, "waves"):  # a spread start has one wave, however many cars
-            wave = stage.waves(field_cars if field_cars is not None else n)[1][first:first + n]
+            wave = stage.waves(field)[1][first:first + n]
             slot_mate = np.where(wave > 0, slot_mate, -1)
         waiting = slot_mate >= 0
         if waiting.any():  # on the slot of the car before them, so out of its way
             fleet.park(np.flatnonzero(waiting), solid=False)
         return cls(x, y, yaw, slot_mate, waiting)
+
+    @staticmethod
+    def start_speeds(fleet: Fleet, stage, driver, field: int, first: int) -> np.ndarray | float:
+        """(n,) [m/s] the fleet's speeds at the start: 0 but in a spread start (``place``)."""
+        if getattr(stage, "spawn_layout", None) != "spread" or not hasattr(driver, "start_speeds"):
+            return 0.0
+        n = fleet.n_cars
+        s = stage.spread_s(field)[first:first + n]
+        gap = stage.lane_spacing(field) - np.array([spec.body_length for spec in fleet.specs])
+        return driver.start_speeds(stage, s, gap, np.arange(first, first + n))
 
     def hold(self, outcomes: Outcomes) -> None:
         """The waiting cars have not started: their start times are NaN until released."""

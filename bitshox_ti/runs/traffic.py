@@ -32,7 +32,7 @@ import numpy as np
 
 from ..base import rng
 from .drivers import DEFAULT_CONTROL_HZ, AutopilotDriver
-from .idm import IDMParams, idm_acceleration
+from .idm import IDMParams, equilibrium_speed, idm_acceleration
 
 RESPONSE = 0.6  # [s] τ: the speed target is v + a·τ
 STOP_SPEED = 0.05  # [m/s] a speed target below this is a stop: the brake is held
@@ -111,6 +111,14 @@ class TrafficDriver(AutopilotDriver):
                              for f in dataclasses.fields(IDMParams)})
         return d
 
+    def start_speeds(self, stage, s, gap, index) -> np.ndarray:
+        """The IDM's equilibrium speed for each car's gap (``idm.equilibrium_speed``), its desired
+        speed v0 the road speed there (the autopilot's ``road_speed``): a spread field starts as a
+        uniform flow."""
+        pace = rng.uniform(self.seed, 1, index, 0.85, 1.0)
+        p = IDMParams(**{f.name: per_car_at(getattr(self.idm, f.name), index) for f in dataclasses.fields(IDMParams)})
+        return equilibrium_speed(gap, self.road_speed(stage.route, s, pace), p)
+
     def pedals(self, v_target, v):
         """The autopilot's pedals, but a car asked to stop stops: the coasting band above the target
         (0.5 m/s) shrinks to the target itself, and below STOP_SPEED the brake is held at least at
@@ -149,6 +157,12 @@ def per_car(value, n: int, name: str) -> np.ndarray:
     if values.shape != (n,):
         raise ValueError(f"IDM {name}: {len(values)} values for {n} cars")
     return values.copy()
+
+
+def per_car_at(value, index: np.ndarray):
+    """A scalar parameter as is; a per-car one at the cars ``index`` (indices into it)."""
+    values = np.asarray(value, float)
+    return value if values.ndim == 0 else values[index]
 
 
 def slice_per_car(value, cars: range, field: int):

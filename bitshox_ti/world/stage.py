@@ -97,6 +97,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 from pathlib import Path
 from typing import Any
 
@@ -198,6 +199,7 @@ class Stage:
     spawn_layout: str  # "grid" | "queue" | "spread"
     spawn_spacing: float  # [m]
     spawn_lanes: int  # 1 for "queue"
+    spawn_density: float | None = None  # [cars/km/lane] a spread start's density (None: even over the road)
 
     @classmethod
     def load(cls, path_or_name: str | Path) -> "Stage":
@@ -250,6 +252,26 @@ class Stage:
         return cls(top["name"], top["description"], path, terrain, route, layout, sp["spacing"], lanes)
 
     # --- start, finish and spawning ---
+
+    def with_start(self, start: str | None = None, density: float | None = None) -> "Stage":
+        """This stage with another start (``bitshox run --start grid|spread --density D``): ``grid``
+        is the stage's grid or queue (a grid of its [spawn] lanes if its layout is spread);
+        ``spread`` the whole field along the road's lanes, evenly or, with ``density``
+        [cars/km/lane], that far apart (the field then takes as much road as it needs)."""
+        if start not in (None, "grid", "spread"):
+            raise ValueError(f"start={start!r}: must be 'grid' or 'spread'")
+        if density is not None:
+            if start == "grid" or (start is None and self.spawn_layout != "spread"):
+                raise ValueError(f"density={density:g}: only for a spread start (start='spread')")
+            if isinstance(density, bool) or not (isinstance(density, (int, float)) and math.isfinite(density)
+                                                 and density > 0):
+                raise ValueError(f"density={density!r}: must be a positive number of cars per km per lane")
+        layout = self.spawn_layout
+        if start == "spread":
+            layout = "spread"
+        elif start == "grid" and layout == "spread":
+            layout = "grid"
+        return dataclasses.replace(self, spawn_layout=layout, spawn_density=None if density is None else float(density))
 
     def start_s(self, n: int) -> float:
         """[m] arc length of the start line for a field of n cars (see the module docstring)."""
@@ -322,7 +344,7 @@ class Stage:
         k = np.arange(n)
         lane = k % self.spawn_lanes
         if self.spawn_layout == "spread":
-            s = self._spread(n)
+            s = self.spread_s(n)
         else:  # later waves stand on the slots of the first (waves())
             slot = self.waves(n)[0]
             s = self._field(min(n, self.start_slots), lane[: self.start_slots])[slot]
@@ -339,15 +361,37 @@ class Stage:
         row = np.arange(n) // self.spawn_lanes
         return self.start_s(n) - spacing * (row + (lane + 0.5) / self.spawn_lanes)
 
-    def _spread(self, n: int) -> np.ndarray:
-        """Arc lengths of n cars evenly along the route, no denser than a grid."""
-        closed, length = self.route.closed, self.route.length
+    def lane_spacing(self, n: int) -> float:
+        """[m] a spread start's distance between consecutive cars in one lane, for n cars: the
+        road shared evenly, or 1000 / density (``spawn_density``). ValueError, naming the stage,
+        the density and what the road holds, if the field does not fit or is denser than the
+        stage's [spawn] spacing allows."""
+        closed, length, lanes = self.route.closed, self.route.length, self.spawn_lanes
         usable = length if closed else length - 2 * START_MARGIN
-        gap = usable / max(n, 1)
-        densest = self.spawn_spacing / self.spawn_lanes
-        if gap < densest:
-            raise ValueError(
-                f"n={n}: {n} cars spread over {usable:.0f} m are {gap:.2f} m apart; spacing={self.spawn_spacing:g} m "
-                f"over lanes={self.spawn_lanes} allows at most {int(usable // densest)}"
-            )
-        return np.arange(n) * gap if closed else START_MARGIN + (np.arange(n) + 0.5) * gap
+        densest = 1000.0 / self.spawn_spacing  # [cars/km/lane]
+        holds = int(usable // self.spawn_spacing) * lanes
+        road = f"{usable:.0f} m of road × {lanes} lane{'s' if lanes > 1 else ''}"
+        if self.spawn_density is None:
+            spacing = lanes * usable / max(n, 1)
+            if spacing < self.spawn_spacing:
+                raise ValueError(f"stage {self.name}: {n} cars spread over {road} are {spacing:.2f} m apart in a lane; "
+                                 f"[spawn] spacing={self.spawn_spacing:g} m allows at most {holds} cars "
+                                 f"({densest:.0f} cars/km/lane)")
+            return spacing
+        if self.spawn_density > densest:
+            raise ValueError(f"density={self.spawn_density:g}: stage {self.name}'s [spawn] spacing="
+                             f"{self.spawn_spacing:g} m allows at most {densest:.0f} cars/km/lane")
+        spacing = 1000.0 / self.spawn_density
+        capacity = int(usable // spacing) * lanes
+        if n > capacity:
+            raise ValueError(f"stage {self.name}: {n} cars do not fit at density={self.spawn_density:g} cars/km/lane: "
+                             f"{road} holds {capacity} at that density (at most {holds} at {densest:.0f})")
+        return spacing
+
+    def spread_s(self, n: int) -> np.ndarray:
+        """(n,) [m] arc lengths of a spread start (before the jitter): car k in lane k mod lanes, one
+        car every lane_spacing / lanes along the road (the lanes staggered), from s = 0 on a closed
+        road, from START_MARGIN on an open one; evenly spread, the field fills the road."""
+        gap = self.lane_spacing(n) / self.spawn_lanes
+        k = np.arange(n)
+        return k * gap if self.route.closed else START_MARGIN + (k + 0.5) * gap

@@ -42,6 +42,11 @@ def add_parser(sub) -> None:
                    help="who drives (default autopilot; traffic: IDM car-following, its parameters from FILE)")
     add_control_arguments(r)
     r.add_argument("--laps", type=positive_int("--laps"), default=1, help="laps on a closed route (default 1)")
+    r.add_argument("--start", choices=("grid", "spread"),
+                   help="grid: the stage's start field (in waves if the field is larger); spread: the whole field "
+                        "along the road's lanes, moving (default: the stage's [spawn] layout)")
+    r.add_argument("--density", type=positive_float("--density", 1e6), metavar="CARS_PER_KM_PER_LANE",
+                   help="with --start spread: cars this dense in each lane (default: the field spread evenly)")
     r.add_argument("--seed", type=int, default=0, help="seed for spawn jitter and per-car pace (default 0)")
     add_collisions_argument(r)
     r.add_argument("--record", metavar="OUT.rrd", help="write a Rerun recording")
@@ -79,7 +84,9 @@ def add_parser(sub) -> None:
 
 
 # The options a resumed run takes from its checkpoint (the CLI stores them there).
-RUN_SETUP = ("stage", "cars", "car", "mix", "hz", "driver", "throttle", "brake", "steer", "control_hz", "laps", "seed")
+RUN_SETUP = ("stage", "cars", "car", "mix", "hz", "driver", "throttle", "brake", "steer", "control_hz", "laps", "seed",
+             "start", "density")
+SINCE = {"start": None, "density": None}  # settings newer than some checkpoints: their defaults
 
 
 def cmd_run(args) -> int:
@@ -96,7 +103,7 @@ def cmd_run(args) -> int:
         try:
             setup = saved["run"]["meta"]["cli"]
             for key in RUN_SETUP:
-                setattr(args, key, setup[key])
+                setattr(args, key, setup[key] if key in setup or key not in SINCE else SINCE[key])
             args.stage = str(saved["run"]["stage"])  # the resolved path, whatever the working folder
             args.cars = int(args.cars)
         except (KeyError, TypeError, ValueError):
@@ -125,6 +132,12 @@ def cmd_run(args) -> int:
     specs, names = (None, None) if saved else fleet_specs(args.cars, args.car, args.mix)
     driver = make_driver(args.driver, args)
     stage = Stage.load(args.stage)
+    if args.density is not None and args.start != "spread" and stage.spawn_layout != "spread":
+        raise UsageError(f"--density {args.density:g}: only with --start spread (stage {stage.name} starts in a "
+                         f"{stage.spawn_layout})")
+    started = stage.with_start(args.start, args.density)
+    if started.spawn_layout == "spread":
+        started.lane_spacing(args.cars)  # a field that does not fit: refused before the run starts
     start_threads(args.threads)
     progress = None if args.quiet else ProgressBar(args.seconds)
     try:
@@ -137,7 +150,8 @@ def cmd_run(args) -> int:
                      checkpoint_every=args.checkpoint_every, resume=args.resume,
                      meta={"cli": {key: getattr(args, key) for key in RUN_SETUP}},
                      shard=shard, recording_id=args.recording_id, collisions=args.collisions,
-                     trajectory=args.trajectory, trajectory_hz=args.trajectory_hz)
+                     trajectory=args.trajectory, trajectory_hz=args.trajectory_hz, start=args.start,
+                     density=args.density)
     finally:
         if progress is not None:
             progress.close()
