@@ -11,15 +11,16 @@
     bitshox cars
     bitshox view run.rrd [--web]
     bitshox drive STAGE [--car PRESET|FILE.toml] [--cars N] [--record out.rrd] [--no-viewer]
+    bitshox traffic-report TRAJ.parquet [-o DIR] [--interval S] [--detector ROAD:S ...] [--quiet]
     bitshox sweep STAGE --car rally --vary FIELD=LOW:HIGH ... [--samples N | --grid 16x16]
                   [--method grid|random|sobol|cmaes] [--repeats 4] [--objective stage_time] [--out DIR]
                   [--ray [ADDRESS]]   (see bitshox_ti/commands/sweep and bitshox sweep --help)
 
 Bad arguments or files give a one-line error naming what is wrong and exit code 2.
 
-One module per command: ``run`` (run, merge-summaries), ``catalog`` (stages, cars, view), ``drive``;
-``main`` builds the parser from them and dispatches. The sweep and the benchmark bring their own
-parsers (``bitshox_ti.commands.sweep``, ``bitshox_ti.commands.bench``).
+One module per command: ``run`` (run, merge-summaries), ``catalog`` (stages, cars, view), ``drive``,
+``report`` (traffic-report); ``main`` builds the parser from them and dispatches. The sweep and the
+benchmark bring their own parsers (``bitshox_ti.commands.sweep``, ``bitshox_ti.commands.bench``).
 """
 
 from .main import build_parser, main

@@ -10,7 +10,7 @@ import signal
 import sys
 
 from ..args import PROG, Parser, UsageError, one_line
-from . import catalog, drive, run
+from . import catalog, drive, report, run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -19,6 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_parser(sub)
     catalog.add_parser(sub)
     drive.add_parser(sub)
+    report.add_parser(sub)
     from ..bench import add_arguments as add_bench_arguments
 
     add_bench_arguments(sub.add_parser(
@@ -51,7 +52,8 @@ def main(argv: list[str] | None = None) -> int:
 
             return cmd_sweep(args)
         return {"run": run.cmd_run, "stages": catalog.cmd_stages, "cars": catalog.cmd_cars, "view": catalog.cmd_view,
-                "drive": drive.cmd_drive, "merge-summaries": run.cmd_merge_summaries}[args.command](args)
+                "drive": drive.cmd_drive, "merge-summaries": run.cmd_merge_summaries,
+                "traffic-report": report.cmd_traffic_report}[args.command](args)
     except (UsageError, ValueError) as e:  # bad arguments; bad input files and values, named by the loaders
         print(f"{PROG}: error: {one_line(str(e))}", file=sys.stderr)
         return 2
