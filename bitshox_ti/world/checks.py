@@ -159,3 +159,12 @@ def where(file: Path, table: str):
         yield
     except ValueError as e:
         raise ValueError(f"{file}: {table}{e}") from None
+
+
+@contextlib.contextmanager
+def within(table: str):
+    """Prefix ValueErrors raised inside with the table they concern (``where`` adds the file)."""
+    try:
+        yield
+    except ValueError as e:
+        raise ValueError(f"{table}{e}") from None
