@@ -1,0 +1,175 @@
+"""Many routes' paths as one set of arrays, and a fleet followed along them, each car on its own route.
+
+``Paths(routes)`` lays the routes' samples one after another (route r's sample i is sample
+``first[r] + i``) and gives each route an offset ``base[r]`` on one global arc length, so that every
+car's lookup on its own route (``locate``, ``at``, ``sample``, ``project``) is one vectorised
+operation over the fleet, whatever the number of routes. With one route every result is the one
+``Route`` gives, to the bit (its offset is 0). ``PathTracker`` is ``RouteTracker`` for a fleet whose
+cars have routes of their own.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .route import CHUNK, PROJECT_WINDOW, TRACK_WINDOW, Route
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+class Paths:
+    """The paths of ``routes`` (Routes) as one set of arrays (module docstring)."""
+
+    def __init__(self, routes: Sequence[Route]):
+        self.routes = tuple(routes)
+        counts = np.array([len(r.points) for r in self.routes])
+        self.first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        self.count = counts
+        self.length = np.array([r.length for r in self.routes])
+        self.closed = np.array([r.closed for r in self.routes])
+        self.width = np.array([r.width for r in self.routes])
+        self.segments = np.where(self.closed, counts, counts - 1)  # segments per route
+        self.base = np.concatenate([[0.0], np.cumsum(self.length + 1.0)[:-1]])  # [m] each route's offset
+        cat = lambda name: np.concatenate([getattr(r, name) for r in self.routes])  # noqa: E731
+        self.points, self.s, self.heading = cat("points"), cat("s"), cat("heading")
+        self.curvature, self.speed_limit, self.surface = cat("curvature"), cat("speed_limit"), cat("surface")
+        self.route_of = np.repeat(np.arange(len(self.routes)), counts)  # (M,) each sample's route
+        self.global_s = self.base[self.route_of] + self.s
+        last = self.first + counts - 1
+        nxt = np.arange(len(self.s)) + 1
+        nxt[last] = np.where(self.closed, self.first, last)  # an open route's last sample has no next
+        self.next = nxt
+        self.seg_vec = self.points[nxt] - self.points
+        self.seg_len = np.hypot(self.seg_vec[:, 0], self.seg_vec[:, 1])
+
+    def locate(self, route: np.ndarray, s: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(global segment index, fraction along it) of positions s (n,) on routes ``route`` (n,),
+        wrapped (closed routes) or clamped (open ones), as ``Route.locate``."""
+        s = np.asarray(s, dtype=np.float64).ravel()
+        length = self.length[route]
+        s = np.where(self.closed[route], np.mod(s, length), np.clip(s, 0.0, length))
+        first = self.first[route]
+        index = np.searchsorted(self.global_s, self.base[route] + s, side="right") - 1
+        index = np.clip(index, first, first + self.segments[route] - 1)
+        return index, np.clip((s - self.s[index]) / self.seg_len[index], 0.0, 1.0)
+
+    def at(self, route: np.ndarray, s: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(points (n, 2), heading (n,), global index (n,)) at s on each car's route (``Route.at``)."""
+        index, t = self.locate(route, s)
+        h0, h1 = self.heading[index], self.heading[self.next[index]]
+        return self.points[index] + t[:, None] * self.seg_vec[index], _wrap(h0 + t * _wrap(h1 - h0)), index
+
+    def sample(self, field: np.ndarray, route: np.ndarray, s: Any) -> np.ndarray:
+        """A per-sample field (M,) or (M, k) (the routes' fields concatenated) at s (``Route.sample``)."""
+        values = np.asarray(field, dtype=np.float64)
+        index, t = self.locate(route, s)
+        if values.ndim == 2:
+            t = t[:, None]
+        f0, f1 = values[index], values[self.next[index]]
+        with np.errstate(invalid="ignore"):
+            mid = (1.0 - t) * f0 + t * f1
+        return np.where((f0 == f1) | (t <= 0.0), f0, np.where(t >= 1.0, f1, mid))
+
+    def project(self, route: np.ndarray, x: np.ndarray, y: np.ndarray, hint: np.ndarray | None,
+                window: int = PROJECT_WINDOW) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(s (n,) along each car's route, lateral (n,), global index (n,)) of the nearest point of
+        its route's centreline (``Route.project``): ±window segments around the hints (global
+        indices), searched again over ±PROJECT_WINDOW where the nearest lands on the window's edge;
+        hint=None searches each route whole."""
+        x, y = np.asarray(x, dtype=np.float64).ravel(), np.asarray(y, dtype=np.float64).ravel()
+        route = np.asarray(route)
+        if hint is None:
+            s, lateral, index = np.zeros(len(x)), np.zeros(len(x)), np.zeros(len(x), np.int64)
+            for r in np.unique(route):
+                on = np.flatnonzero(route == r)
+                s[on], lateral[on], local = self.routes[r].project(x[on], y[on])
+                index[on] = local + self.first[r]
+            return s, lateral, index
+        s, lateral, index = self.project_within(route, x, y, hint, window)
+        if window < PROJECT_WINDOW:
+            local, local_hint = index - self.first[route], hint - self.first[route]
+            off = np.abs(local - local_hint)
+            off = np.where(self.closed[route], np.minimum(off, self.count[route] - off), off)
+            edge = np.flatnonzero(off >= window)
+            if len(edge):
+                s[edge], lateral[edge], index[edge] = self.project_within(route[edge], x[edge], y[edge], hint[edge],
+                                                                         PROJECT_WINDOW)
+        return s, lateral, index
+
+    def project_within(self, route, x, y, hint, window):
+        """project() around the hints only (``Route.project_within`` per car's route)."""
+        first, segments = self.first[route][:, None], self.segments[route][:, None]
+        local = (hint - self.first[route]).astype(np.int64)[:, None] + np.arange(-window, window + 1)
+        local = np.where(self.closed[route][:, None], np.mod(local, segments), np.clip(local, 0, segments - 1))
+        candidates = first + local
+        step = max(1, CHUNK // candidates.shape[1])
+        index, t, lateral = np.zeros(len(x), dtype=np.int64), np.zeros(len(x)), np.zeros(len(x))
+        start, vec, seg_len = self.points, self.seg_vec, self.seg_len
+        for i in range(0, len(x), step):
+            part = slice(i, i + step)
+            cand = candidates[part]
+            rx, ry = x[part, None] - start[cand, 0], y[part, None] - start[cand, 1]
+            vx, vy = vec[cand, 0], vec[cand, 1]
+            f = np.clip((rx * vx + ry * vy) / seg_len[cand] ** 2, 0.0, 1.0)
+            ox, oy = rx - f * vx, ry - f * vy
+            best = (ox * ox + oy * oy).argmin(axis=1)[:, None]
+            seg = np.take_along_axis(cand, best, 1)[:, 0]
+            ox, oy = np.take_along_axis(ox, best, 1)[:, 0], np.take_along_axis(oy, best, 1)[:, 0]
+            side = vec[seg, 0] * oy - vec[seg, 1] * ox
+            index[part], t[part] = seg, np.take_along_axis(f, best, 1)[:, 0]
+            lateral[part] = np.where(side >= 0.0, 1.0, -1.0) * np.hypot(ox, oy)
+        s = self.s[index] + t * seg_len[index]
+        length = self.length[route]
+        s = np.where(self.closed[route] & (s >= length), s - length, s)
+        return s, lateral, index
+
+
+class PathTracker:
+    """``RouteTracker`` for cars on routes of their own: each car's position along its route
+    (unwrapped across laps on closed routes, from ``start_s``), its lateral offset, cached per time."""
+
+    def __init__(self, paths: Paths, route: np.ndarray, start_s: Any = 0.0):
+        self.paths = paths
+        self.car_route = np.asarray(route, np.int64)
+        self.start_s = np.broadcast_to(np.asarray(start_s, np.float64), self.car_route.shape).copy()
+        self.time: float | None = None
+        self.progress: np.ndarray | None = None
+        self.lateral: np.ndarray | None = None
+        self._hint: np.ndarray | None = None
+
+    def state_dict(self) -> dict:
+        return {"time": self.time, "progress": self.progress, "lateral": self.lateral, "hint": self._hint}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.time, self.progress, self.lateral, self._hint = d["time"], d["progress"], d["lateral"], d["hint"]
+
+    def update(self, t: float, x: np.ndarray, y: np.ndarray, still: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """(progress, lateral) of every car at time t (``RouteTracker.update``)."""
+        if t == self.time:
+            return self.progress, self.lateral
+        paths = self.paths
+        if still is None or self.progress is None:
+            moved = np.arange(len(self.car_route))
+        else:
+            moved = np.flatnonzero(~still)
+        route = self.car_route[moved]
+        hint = None if self._hint is None else self._hint[moved]
+        s, lateral, index = paths.project(route, x[moved], y[moved], hint, window=TRACK_WINDOW)
+        closed = paths.closed[route]
+        if closed.any():
+            length = paths.length[route]
+            ref = self.start_s[moved] if self.progress is None else self.progress[moved]
+            s = np.where(closed, ref + (s - np.mod(ref, length) + length / 2) % length - length / 2, s)
+        if self.progress is None:
+            self.progress, self.lateral, self._hint = s, lateral, index
+        else:  # new arrays: results handed out earlier stay as they were
+            self.progress, self.lateral, self._hint = self.progress.copy(), self.lateral.copy(), self._hint.copy()
+            self.progress[moved], self.lateral[moved], self._hint[moved] = s, lateral, index
+        self.time = t
+        return self.progress, self.lateral
