@@ -47,7 +47,7 @@ def test_a_car_at_constant_speed_finishes_when_the_line_says(straight):
     finish time is where s = finish, interpolated between updates: (finish − s0)/v."""
     o = Outcomes(straight, 1)
     v, s0 = 20.0, o.start_s - 5.0
-    t_finish = (o.finish_s - s0) / v
+    t_finish = (o.finish_s[0] - s0) / v
     times = np.arange(0.0, t_finish + 1.0, 0.2)
     events = _drive(straight, o, s0, v, times)
     assert o.finished[0] and o.finish_time[0] == pytest.approx(t_finish, abs=1e-3)
@@ -69,7 +69,7 @@ def test_progress_part_way_and_a_car_off_the_road(straight):
         left = np.array([-math.sin(heading[0]), math.cos(heading[0])])
         off = t >= 5.0  # from t = 5 s, a road width to the left of the centreline
         o.update(t, _state(t, xy + (straight.route.width * left if off else 0.0), heading[0], v))
-    assert o.progress[0] == pytest.approx(100.0 / (o.finish_s - o.start_s), rel=1e-4)
+    assert o.progress[0] == pytest.approx(100.0 / (o.finish_s[0] - o.start_s), rel=1e-4)
     # Each update charges the interval since the last one by the state it sees: off the road at the
     # updates t = 5.0, 5.5, ..., 10.0, so the 11 half-second intervals ending there.
     assert o.time_off_road[0] == pytest.approx(11 * 0.5) and o.off_road[0]

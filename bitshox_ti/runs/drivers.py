@@ -23,7 +23,7 @@ from ..base import quat, rng
 from ..base.files import open_data_file, read_npz, write_atomic
 from ..fleet import Fleet, FleetState
 from ..model.surfaces import FRICTION, MAGIC_FORMULA, magic_formula_peak
-from ..world.route import RouteTracker
+from ..world.paths import PathTracker, finish_s, stage_paths
 
 DEFAULT_CONTROL_HZ = 50.0
 TC_SLIP_LOW, TC_SLIP_HIGH = 0.8, 1.2  # traction control: full throttle up to 0.8 × the peak slip, none from 1.2 ×
@@ -311,15 +311,19 @@ class AutopilotDriver(Driver):
         return d
 
     def reset(self, fleet, stage=None, tracker=None):
-        """``tracker``: a RouteTracker to share with the run's outcomes (one projection per step)."""
+        """``tracker``: a PathTracker to share with the run's outcomes (one projection per step);
+        it also says each car's route (without one, every car is on the stage's first route)."""
         if stage is None:
             raise ValueError("the autopilot driver needs a stage with a route")
         super().reset(fleet, stage)
-        self.route = stage.route
+        self.paths = stage_paths(stage)
         self.solid = bool(getattr(fleet, "collisions", False))  # whether the cars ahead can be hit
-        self.road = np.stack([stage.route.curvature, stage.route.speed_limit], axis=1)  # (M, 2)
-        self.tracker = tracker or RouteTracker(stage.route, stage.start_s(fleet.n_cars))
-        self.finish_s = stage.finish_s
+        self.road = np.stack([self.paths.curvature, self.paths.speed_limit], axis=1)  # (M, 2)
+        self.tracker = tracker or PathTracker(self.paths, np.zeros(self.n, np.int64), stage.start_s(fleet.n_cars))
+        self.car_route = self.tracker.car_route
+        self.closed = self.paths.closed[self.car_route]
+        self.route_length = self.paths.length[self.car_route]
+        self.finish_s = finish_s(self.route_length, self.closed)
         index = np.arange(self.n) if getattr(self, "car_index", None) is None else self.car_index
         if len(index) != self.n:
             raise ValueError(f"AutopilotDriver: set up for {len(index)} cars (for_cars), the fleet has {self.n}")
@@ -334,25 +338,27 @@ class AutopilotDriver(Driver):
         # Each car keeps the lane it starts in: its lateral offset from the centreline.
         state = fleet.state()
         _, lateral = self.tracker.update(fleet.time, state.position[:, 0], state.position[:, 1])
-        margin = np.maximum(self.route.width / 2 - 0.5 * self.width - 0.3, 0.0)
+        margin = np.maximum(self.paths.width[self.car_route] / 2 - 0.5 * self.width - 0.3, 0.0)
         self.lane = np.clip(lateral, -margin, margin)
 
     def state_dict(self) -> dict:
         return {"lane": self.lane}  # the route tracker is saved with the outcomes it is shared with
 
-    def start_speeds(self, stage, s, gap, index) -> np.ndarray:
+    def start_speeds(self, stage, s, gap, index, route=None) -> np.ndarray:
         """(n,) [m/s] the speeds of a spread start's cars at their first step (``StartField.place``):
-        at road positions ``s`` [m] with ``gap`` [m] to the car ahead in their lane (bumper to bumper),
-        cars ``index`` (global): the road speed (``road_speed``), no faster than keeps the gap
-        GAP_MIN + HEADWAY·v."""
+        at positions ``s`` [m] along their routes ``route`` (default the first) with ``gap`` [m] to
+        the car ahead in their lane (bumper to bumper), cars ``index`` (global): the road speed
+        (``road_speed``), no faster than keeps the gap GAP_MIN + HEADWAY·v."""
         pace = rng.uniform(self.seed, 1, index, 0.85, 1.0)
         following = np.maximum(np.asarray(gap, float) - self.GAP_MIN, 0.0) / self.HEADWAY
-        return np.minimum(self.road_speed(stage.route, s, pace), following)
+        return np.minimum(self.road_speed(stage, s, pace, route), following)
 
-    def road_speed(self, route, s, pace) -> np.ndarray:
-        """(n,) [m/s] a car's speed on a free road at route positions s on dry tarmac: pace × top
-        speed, the speed limit there and the corner speed √(A_LAT·pace/|κ|)."""
-        kappa, limit = route.sample(np.stack([route.curvature, route.speed_limit], axis=1), s).T
+    def road_speed(self, stage, s, pace, route=None) -> np.ndarray:
+        """(n,) [m/s] a car's speed on a free road at positions s along its route on dry tarmac:
+        pace × top speed, the speed limit there and the corner speed √(A_LAT·pace/|κ|)."""
+        paths = stage_paths(stage)
+        route = np.zeros(len(np.atleast_1d(s)), np.int64) if route is None else route
+        kappa, limit = paths.sample(np.stack([paths.curvature, paths.speed_limit], axis=1), route, s).T
         corner = np.sqrt(self.A_LAT * pace / np.maximum(np.abs(kappa), 1e-6))
         return np.minimum.reduce([self.top_speed * pace, limit, corner])
 
@@ -360,7 +366,7 @@ class AutopilotDriver(Driver):
         self.lane = np.array(d["lane"])
 
     def controls(self, t, state):
-        route = self.route
+        paths = self.paths
         # Parked cars have not moved: their route positions are kept, not projected again.
         progress, lateral = self.tracker.update(t, state.position[:, 0], state.position[:, 1], still=state.parked)
         # Cars the kernel does not simulate (parked, off the terrain, diverged) hold still; the rest
@@ -370,6 +376,7 @@ class AutopilotDriver(Driver):
         if live.size == 0:
             return throttle, brake, steer
         s = progress[live]
+        route = self.car_route[live]
         position = state.position[live]
         fwd = quat.rotate(state.orientation[live], np.array([1.0, 0.0, 0.0]))
         v = np.einsum("ij,ij->i", state.velocity[live], fwd)
@@ -377,7 +384,7 @@ class AutopilotDriver(Driver):
         pace = self.pace[live]
         # Pure pursuit.
         lookahead = np.clip(self.LOOKAHEAD_MIN + self.LOOKAHEAD_TIME * speed, self.LOOKAHEAD_MIN, self.LOOKAHEAD_MAX)
-        target, heading, _ = route.at(s + lookahead)
+        target, heading, _ = paths.at(route, s + lookahead)
         target = target + self.lane[live, None] * np.stack([-np.sin(heading), np.cos(heading)], axis=1)
         to_target = target - position[:, :2]
         alpha = np.arctan2(to_target[:, 1], to_target[:, 0]) - np.arctan2(fwd[:, 1], fwd[:, 0])
@@ -392,15 +399,16 @@ class AutopilotDriver(Driver):
         preview = speed**2 / (2 * a_brake) + lookahead + 10.0
         d = preview[:, None] * np.linspace(0.0, 1.0, self.PREVIEW)[None, :]
         s_ahead = s[:, None] + d
-        ahead = route.sample(self.road, s_ahead.ravel())  # curvature and speed limit, one lookup
+        ahead = paths.sample(self.road, np.repeat(route, self.PREVIEW), s_ahead.ravel())  # curvature, limit
         kappa = np.abs(ahead[:, 0]).reshape(s_ahead.shape)
         limit = ahead[:, 1].reshape(s_ahead.shape)
         v_corner = np.minimum(np.sqrt(a_lat[:, None] / np.maximum(kappa, 1e-6)), limit)
         v_allowed = np.sqrt(v_corner**2 + 2 * a_brake[:, None] * d).min(axis=1)
-        if not route.closed:  # the road ends: be able to stop before it
-            v_allowed = np.minimum(v_allowed, np.sqrt(2 * a_brake * np.maximum(route.length - s - 5.0, 0.0)))
+        if not self.closed.all():  # an open route ends: be able to stop before its end
+            end = np.sqrt(2 * a_brake * np.maximum(self.route_length[live] - s - 5.0, 0.0))
+            v_allowed = np.where(self.closed[live], v_allowed, np.minimum(v_allowed, end))
         v_target = np.minimum(self.top_speed * pace, v_allowed)
-        finished = (progress >= self.finish_s) if not route.closed else np.zeros(self.n, bool)
+        finished = ~self.closed & (progress >= self.finish_s)
         v_target = self.following(live, state, progress, lateral, speed, v_target, finished, a_brake)
         v_target = np.where(finished[live], 0.0, v_target)
         throttle[live], brake[live] = self.pedals(v_target, v)
@@ -459,22 +467,37 @@ class AutopilotDriver(Driver):
         (among the next few cars along the route, the first whose body overlaps it sideways) and
         the gap to it, bumper to bumper [m] (np.inf and any index where there is none).
         progress, lateral, blocking: (n,), every car."""
-        L = self.route.length
-        pos = np.mod(progress, L) if self.route.closed else progress
+        key, pos, period = self.queues(progress)
         idx = np.flatnonzero(blocking)
         if len(idx) == 0:
             return np.zeros(len(query), int), np.full(len(query), np.inf)
-        idx = idx[np.argsort(pos[idx], kind="stable")]
-        k = np.searchsorted(pos[idx], pos[query], side="right")[:, None] + np.arange(self.FOLLOW_CANDIDATES)[None, :]
-        if self.route.closed:
-            cand = idx[k % len(idx)]
-            gap = np.mod(pos[cand] - pos[query, None], L)
-        else:
-            cand = idx[np.minimum(k, len(idx) - 1)]
-            gap = np.where(k < len(idx), pos[cand] - pos[query, None], np.inf)
+        idx = idx[np.lexsort((pos[idx], key[idx]))]  # by queue, then along it (stable)
+        # One sorted array of queue·span + position: each query's first car ahead in its own queue.
+        span = float(np.max(pos[idx], initial=0.0)) + float(np.max(pos[query], initial=0.0)) + 1.0
+        order = key[idx] * span + pos[idx]
+        first = np.searchsorted(key[idx], key[query], side="left")
+        size = np.searchsorted(key[idx], key[query], side="right") - first
+        k = np.searchsorted(order, key[query] * span + pos[query], side="right")[:, None] + \
+            np.arange(self.FOLLOW_CANDIDATES)[None, :]
+        wrap = np.isfinite(period[query])[:, None]
+        slot = np.where(wrap, first[:, None] + (k - first[:, None]) % np.maximum(size, 1)[:, None],
+                        np.minimum(k, first[:, None] + size[:, None] - 1))
+        cand = idx[np.clip(slot, 0, len(idx) - 1)]
+        ahead_open = (k < (first + size)[:, None]) & (size > 0)[:, None]
+        with np.errstate(invalid="ignore"):  # inf periods of open queues: their np.mod is not used
+            gap = np.where(wrap, np.mod(pos[cand] - pos[query, None], period[query, None]),
+                           np.where(ahead_open, pos[cand] - pos[query, None], np.inf))
+        gap = np.where((key[cand] == key[query, None]) & (size > 0)[:, None], gap, np.inf)
         overlap = np.abs(lateral[cand] - lateral[query, None]) < 0.5 * (self.width[cand] + self.width[query, None]) + 0.3
         gap = np.where(overlap & (cand != query[:, None]), gap, np.inf)
         j = np.argmin(gap, axis=1)
         rows = np.arange(len(query))
         ahead = cand[rows, j]
         return ahead, gap[rows, j] - 0.5 * (self.length[query] + self.length[ahead])
+
+    def queues(self, progress) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(key, position, period) per car: cars with one key queue on one carriageway, ordered by
+        position [m] along it, wrapping every ``period`` [m] (inf: an open road). Here each route
+        is a queue of its own (its cars' route positions, wrapped on a closed route)."""
+        pos = np.where(self.closed, np.mod(progress, self.route_length), progress)
+        return self.car_route, pos, np.where(self.closed, self.route_length, np.inf)

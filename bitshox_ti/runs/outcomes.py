@@ -28,19 +28,24 @@ import numpy as np
 
 from ..base import quat
 from ..fleet import FleetState
-from ..world.route import RouteTracker
+from ..world.paths import PathTracker, finish_s, stage_paths
 
 
 class Outcomes:
-    def __init__(self, stage, n_cars: int, *, laps: int = 1, tracker: RouteTracker | None = None,
-                 field: int | None = None):
+    def __init__(self, stage, n_cars: int, *, laps: int = 1, tracker: PathTracker | None = None,
+                 field: int | None = None, routes=None):
         """``field``: the cars of the whole run when these are a shard's (``bitshox_ti.runs.shard``): the
-        start line is the whole field's (default ``n_cars``)."""
+        start line is the whole field's (default ``n_cars``). ``routes``: each car's route (index into
+        the stage's routes; default all on the first, a one-road stage's only one)."""
         if not isinstance(laps, int) or laps < 1:
             raise ValueError(f"laps={laps!r}: must be a positive integer")
-        self.route = stage.route
+        self.paths = stage_paths(stage)
+        self.car_route = np.zeros(n_cars, np.int64) if routes is None else np.asarray(routes, np.int64)
+        self.closed = self.paths.closed[self.car_route]  # (n,) per car, from its route
+        self.length = self.paths.length[self.car_route]  # [m]
+        self.width = self.paths.width[self.car_route]  # [m] the road's (a network route's carriageway's)
         self.start_s = float(stage.start_s(n_cars if field is None else field))
-        self.finish_s = float(stage.finish_s)
+        self.finish_s = finish_s(self.length, self.closed)  # (n,) [m] as Stage.finish_s, per car
         self.laps = laps
         n = n_cars
         self.n = n
@@ -64,7 +69,7 @@ class Outcomes:
         self.off_road = np.zeros(n, bool)  # off the road now
         self.acceleration = np.zeros((n, 3))  # [m/s²] Δv / Δt over the last update's interval
         self.elapsed = 0.0
-        self.tracker = tracker or RouteTracker(self.route, self.start_s)
+        self.tracker = tracker or PathTracker(self.paths, self.car_route, self.start_s)
         self._s = None  # route position at the last update [m]
         self._t = None
         self._vel = None
@@ -109,7 +114,7 @@ class Outcomes:
         (car, text) pairs (the text does not repeat the car)."""
         s, lateral = self.tracker.update(t, state.position[:, 0], state.position[:, 1], still=state.parked)
         speed = np.linalg.norm(state.velocity[:, :2], axis=1)
-        self.off_road = np.abs(lateral) > self.route.width / 2
+        self.off_road = np.abs(lateral) > self.width / 2
         events: list[tuple[int, str]] = []
         if self._t is None:
             self._lap_start[:] = t
@@ -125,7 +130,7 @@ class Outcomes:
             self.max_lateral_acceleration = np.maximum(self.max_lateral_acceleration, np.where(running, a_lat, 0.0))
             events += self._crossings(self._s, s, self._t, t)
         self.max_speed = np.maximum(self.max_speed, np.where(self.finished, 0.0, speed))
-        total = (self.finish_s - self.start_s) if not self.route.closed else self.laps * self.route.length
+        total = np.where(self.closed, self.laps * self.length, self.finish_s - self.start_s)
         self.progress = np.maximum(self.progress, np.clip((s - self.start_s) / total, 0.0, 1.0))
         for i in np.flatnonzero(state.rolled & ~self.rolled):
             self.rolled_time[i] = t
@@ -145,21 +150,23 @@ class Outcomes:
     def _crossings(self, s0, s1, t0, t1) -> list[tuple[int, str]]:
         events = []
         frac = lambda target: np.clip((target - s0) / np.where(s1 != s0, s1 - s0, 1.0), 0.0, 1.0)  # noqa: E731
-        if self.route.closed:
-            L = self.route.length
+        if self.closed.any():
+            L = self.length
             lap0 = np.floor((s0 - self.start_s) / L)
             lap1 = np.floor((s1 - self.start_s) / L)
-            for i in np.flatnonzero((lap1 > lap0) & ~self.finished):
-                t_cross = t0 + frac(self.start_s + lap1[i] * L)[i] * (t1 - t0)
+            line = frac(self.start_s + lap1 * L)
+            for i in np.flatnonzero(self.closed & (lap1 > lap0) & ~self.finished):
+                t_cross = t0 + line[i] * (t1 - t0)
                 if lap0[i] >= 0:  # a lap was under way (from the grid, the first crossing starts lap 1)
                     self.lap_times[i].append(float(t_cross - self._lap_start[i]))
                     events.append((int(i), f"lap {int(lap1[i])} in {self.lap_times[i][-1]:.2f} s"))
                 self._lap_start[i] = t_cross
                 if lap1[i] >= self.laps:
                     self._finish(i, t_cross, events)
-        else:
-            for i in np.flatnonzero((s0 < self.finish_s) & (s1 >= self.finish_s) & ~self.finished):
-                self._finish(i, t0 + frac(self.finish_s)[i] * (t1 - t0), events)
+        if not self.closed.all():
+            at = frac(self.finish_s)
+            for i in np.flatnonzero(~self.closed & (s0 < self.finish_s) & (s1 >= self.finish_s) & ~self.finished):
+                self._finish(i, t0 + at[i] * (t1 - t0), events)
         return events
 
     def _finish(self, i, t_cross, events):
@@ -202,7 +209,7 @@ class Outcomes:
                 "collisions": int(self.collisions[i]),
                 "max_collision_speed_mps": round(float(self.max_collision_speed[i]), 3),
             }
-            if self.route.closed:
+            if self.closed[i]:
                 rec["lap_times_s"] = [round(x, 4) for x in self.lap_times[i]]
             out.append(rec)
         return out

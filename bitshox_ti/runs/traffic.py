@@ -111,13 +111,13 @@ class TrafficDriver(AutopilotDriver):
                              for f in dataclasses.fields(IDMParams)})
         return d
 
-    def start_speeds(self, stage, s, gap, index) -> np.ndarray:
+    def start_speeds(self, stage, s, gap, index, route=None) -> np.ndarray:
         """The IDM's equilibrium speed for each car's gap (``idm.equilibrium_speed``), its desired
         speed v0 the road speed there (the autopilot's ``road_speed``): a spread field starts as a
         uniform flow."""
         pace = rng.uniform(self.seed, 1, index, 0.85, 1.0)
         p = IDMParams(**{f.name: per_car_at(getattr(self.idm, f.name), index) for f in dataclasses.fields(IDMParams)})
-        return equilibrium_speed(gap, self.road_speed(stage.route, s, pace), p)
+        return equilibrium_speed(gap, self.road_speed(stage, s, pace, route), p)
 
     def pedals(self, v_target, v):
         """The autopilot's pedals, but a car asked to stop stops: the coasting band above the target

@@ -17,6 +17,8 @@ import numpy as np
 
 from .route import CHUNK, PROJECT_WINDOW, TRACK_WINDOW, Route
 
+FINISH_RUNOFF = 100.0  # [m] road after an open route's flying finish, to stop in
+
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
     return (angle + np.pi) % (2 * np.pi) - np.pi
@@ -173,3 +175,16 @@ class PathTracker:
             self.progress[moved], self.lateral[moved], self._hint[moved] = s, lateral, index
         self.time = t
         return self.progress, self.lateral
+
+
+def finish_s(length: np.ndarray, closed: np.ndarray) -> np.ndarray:
+    """[m] where a route's finish is: a closed route's at its start again (s = length), an open
+    one's a flying finish FINISH_RUNOFF (or 15 % of a shorter route) before its end, leaving room
+    to stop."""
+    return np.where(closed, length, length - np.minimum(FINISH_RUNOFF, 0.15 * length))
+
+
+def stage_paths(stage) -> Paths:
+    """A stage's route paths (``Stage.paths``), or the one route of a stage-like object without them."""
+    paths = getattr(stage, "paths", None)
+    return paths if paths is not None else Paths([stage.route])

@@ -97,6 +97,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import math
 from pathlib import Path
 from typing import Any
@@ -107,9 +108,10 @@ from ..base.files import read_toml
 from ..model.terrain import Terrain
 from .build import base_terrain, build_terrain, check_jumps, check_margin, check_paint_inside, check_road_cells
 from .checks import REQUIRED, Schema, as_is, boolean, integer, number, pair, read, read_kind, show, surface, text, where
+from .network import Network
+from .paths import FINISH_RUNOFF, Paths
 from .route import Route
 
-FINISH_RUNOFF = 100.0  # [m] road after an open route's flying finish, to stop in
 START_FIELD_SHARE = 0.25  # the start field takes at most this share of the route
 START_MARGIN = 10.0  # [m] road kept behind the back of the field / at the ends for traffic
 MIN_LANE_WIDTH = 2.5  # [m] a car (~1.8 m wide) with room on both sides
@@ -200,6 +202,16 @@ class Stage:
     spawn_spacing: float  # [m]
     spawn_lanes: int  # 1 for "queue"
     spawn_density: float | None = None  # [cars/km/lane] a spread start's density (None: even over the road)
+    network: Network | None = None  # the roads, junctions and routes (None: the route as a one-road network)
+
+    def __post_init__(self) -> None:
+        if self.network is None:
+            object.__setattr__(self, "network", Network.single(self.route, self.spawn_lanes))
+
+    @functools.cached_property
+    def paths(self) -> Paths:
+        """The paths of the network's routes, for per-car lookups (``bitshox_ti.world.paths``)."""
+        return Paths([r.path for r in self.network.routes])
 
     @classmethod
     def load(cls, path_or_name: str | Path) -> "Stage":
