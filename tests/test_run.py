@@ -71,9 +71,9 @@ def test_a_field_larger_than_the_start_starts_in_waves(stage):
     fleet.place(start.x[0] + 30.0, start.y[0], start.yaw[0], cars=[0])  # (the straight runs along +x)
     assert start.release(fleet, outcomes) == [(n - 2, "started at t = 0.00 s")]
     assert start.waiting.tolist()[-2:] == [False, True] and not fleet.state().parked[n - 2]
-    assert start.state_dict().keys() == {"spawn_x", "spawn_y", "spawn_yaw", "slot_mate", "waiting"}
+    assert start.state_dict().keys() == {"spawn_x", "spawn_y", "spawn_yaw", "slot_mate", "waiting", "route"}
     again = StartField.from_state_dict(start.state_dict())
-    assert all(np.array_equal(getattr(again, k), getattr(start, k)) for k in ("x", "y", "yaw", "slot_mate", "waiting"))
+    assert all(np.array_equal(getattr(again, k), getattr(start, k)) for k in ("x", "y", "yaw", "slot_mate", "waiting", "route"))
 
 
 # --- car-to-car contact ------------------------------------------------------------------------

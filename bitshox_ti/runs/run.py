@@ -143,7 +143,7 @@ class Run:
 
     def _setup_driver_and_outcomes(self, saved: dict | None) -> None:
         fleet, shard, driver, field = self.fleet, self.shard, self.opts.driver, self.field
-        self.outcomes = Outcomes(self.stage, fleet.n_cars, laps=self.laps, field=field)
+        self.outcomes = Outcomes(self.stage, fleet.n_cars, laps=self.laps, field=field, routes=self.start.route)
         if shard is not None:
             if not callable(getattr(driver, "for_cars", None)):
                 raise ValueError(f"driver {type(driver).__name__}: cannot drive a shard (it has no for_cars)")

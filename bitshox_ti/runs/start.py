@@ -27,6 +27,7 @@ class StartField:
     yaw: np.ndarray  # (N,) [rad]
     slot_mate: np.ndarray  # (N,) int: the car before it on its slot (negative: none)
     waiting: np.ndarray  # (N,) bool: parked until its slot clears
+    route: np.ndarray  # (N,) int: the route each car drives (a road network's; else 0)
 
     @classmethod
     def place(cls, fleet: Fleet, stage, seed: int, field_cars: int | None = None,
@@ -35,14 +36,21 @@ class StartField:
         shard's cars, from ``first`` on, stand where they stand in the whole field) and park those
         that wait. A shard's car whose slot mate is in another shard has none here: it starts at once.
         A spread start's cars move from the first step, at ``driver.start_speeds`` for their gap
-        (the driver of the whole field; drivers without it start them at rest)."""
+        (the driver of the whole field; drivers without it start them at rest). On a road network
+        each car drives the route of its slot (``route``)."""
         n = fleet.n_cars
         field = field_cars if field_cars is not None else n
         if fleet.collisions and hasattr(stage, "check_room"):
             stage.check_room(fleet.specs)
         spawn = stage.spawn(field, seed=seed)
         x, y, yaw = (a[first:first + n] for a in spawn)
-        fleet.place(x, y, yaw, speed=cls.start_speeds(fleet, stage, driver, field, first))
+        spread = getattr(stage, "spawn_layout", None) == "spread"
+        route, s = (a[first:first + n] for a in stage.start_plan(field, seed)) if spread else (np.zeros(n, int), None)
+        speed = 0.0
+        if spread and hasattr(driver, "start_speeds"):
+            gap = stage.lane_spacing(field) - np.array([spec.body_length for spec in fleet.specs])
+            speed = driver.start_speeds(stage, s, gap, np.arange(first, first + n), route)
+        fleet.place(x, y, yaw, speed=speed)
         slot_mate = np.arange(n) - getattr(stage, "start_slots", n)
         if hasattr(stage, "waves"):  # a spread start has one wave, however many cars
             wave = stage.waves(field)[1][first:first + n]
@@ -50,17 +58,7 @@ class StartField:
         waiting = slot_mate >= 0
         if waiting.any():  # on the slot of the car before them, so out of its way
             fleet.park(np.flatnonzero(waiting), solid=False)
-        return cls(x, y, yaw, slot_mate, waiting)
-
-    @staticmethod
-    def start_speeds(fleet: Fleet, stage, driver, field: int, first: int) -> np.ndarray | float:
-        """(n,) [m/s] the fleet's speeds at the start: 0 but in a spread start (``place``)."""
-        if getattr(stage, "spawn_layout", None) != "spread" or not hasattr(driver, "start_speeds"):
-            return 0.0
-        n = fleet.n_cars
-        s = stage.spread_s(field)[first:first + n]
-        gap = stage.lane_spacing(field) - np.array([spec.body_length for spec in fleet.specs])
-        return driver.start_speeds(stage, s, gap, np.arange(first, first + n))
+        return cls(x, y, yaw, slot_mate, waiting, np.asarray(route, np.int64))
 
     def hold(self, outcomes: Outcomes) -> None:
         """The waiting cars have not started: their start times are NaN until released."""
@@ -128,8 +126,9 @@ class StartField:
 
     def state_dict(self) -> dict:
         return {"spawn_x": self.x, "spawn_y": self.y, "spawn_yaw": self.yaw, "slot_mate": self.slot_mate,
-                "waiting": self.waiting}
+                "waiting": self.waiting, "route": self.route}
 
     @classmethod
     def from_state_dict(cls, d: dict) -> StartField:
-        return cls(d["spawn_x"], d["spawn_y"], d["spawn_yaw"], d["slot_mate"], d["waiting"])
+        route = d.get("route", np.zeros(len(d["waiting"]), np.int64))  # checkpoints of one-road runs lack it
+        return cls(d["spawn_x"], d["spawn_y"], d["spawn_yaw"], d["slot_mate"], d["waiting"], np.asarray(route))

@@ -188,3 +188,16 @@ def build_terrain(base: Terrain, route: Route, r: dict[str, Any], jumps: list, p
         for paint in paints:
             surfaces[_paint_mask(paint, cx, cy)] = paint[1]["surface"]
     return Terrain.from_heights(heights, base.cell, base.origin, surfaces)
+
+
+def build_network_terrain(base: Terrain, network, paints: list) -> Terrain:
+    """The base terrain with every road of a network graded and surfaced (``build_terrain`` road
+    by road), roads of higher priority first: a road built later is graded from the terrain the
+    earlier ones left, so a side road meets the main road at the main road's height; the paint last."""
+    order = sorted(range(len(network.roads)), key=lambda i: -network.roads[i].priority)
+    terrain = base
+    for k, i in enumerate(order):
+        road = network.roads[i]
+        terrain = build_terrain(terrain, road.route, {"grade": road.grade, "shoulder": road.shoulder}, [],
+                                paints if k == len(order) - 1 else [])
+    return terrain

@@ -156,6 +156,7 @@ class Network:
     roads: tuple[Road, ...]
     junctions: tuple[Junction, ...]
     routes: tuple[NetworkRoute, ...]
+    one_road: bool = False  # the network of a one-road stage (Network.single)
 
     @property
     def lane_km(self) -> float:
@@ -172,7 +173,7 @@ class Network:
         legs = ((0, 1, 0.0, route.length),)
         m = len(route.points)
         net = NetworkRoute(name, legs, (-1,), route, np.zeros(m, int), route.s.copy(), np.array([route.length]), 1.0)
-        return cls((road,), (), (net,))
+        return cls((road,), (), (net,), one_road=True)
 
     @classmethod
     def from_tables(cls, roads: Any, junctions: Any, routes: Any) -> "Network":

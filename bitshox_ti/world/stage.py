@@ -106,10 +106,19 @@ import numpy as np
 
 from ..base.files import read_toml
 from ..model.terrain import Terrain
-from .build import base_terrain, build_terrain, check_jumps, check_margin, check_paint_inside, check_road_cells
+from .build import (
+    base_terrain,
+    build_network_terrain,
+    build_terrain,
+    check_jumps,
+    check_margin,
+    check_paint_inside,
+    check_road_cells,
+)
 from .checks import REQUIRED, Schema, as_is, boolean, integer, number, pair, read, read_kind, show, surface, text, where
 from .network import Network
 from .paths import FINISH_RUNOFF, Paths
+from .placement import driven_lane_length, slots
 from .route import Route
 
 START_FIELD_SHARE = 0.25  # the start field takes at most this share of the route
@@ -127,9 +136,12 @@ _TOP: Schema = {
     "name": (text, REQUIRED),
     "description": (text, ""),
     "terrain": (as_is, REQUIRED),
-    "route": (as_is, REQUIRED),
+    "route": (as_is, None),
+    "roads": (as_is, None),
+    "junctions": (as_is, []),
+    "routes": (as_is, []),
     "paint": (as_is, []),
-    "spawn": (as_is, REQUIRED),
+    "spawn": (as_is, None),
 }
 _TERRAIN_COMMON: Schema = {
     "kind": (as_is, REQUIRED),
@@ -189,6 +201,19 @@ def stages() -> list[str]:
     return sorted(p.stem for p in _stage_folder().glob("*.toml"))
 
 
+def _paints(value: Any, base: Terrain, path: Path) -> list:
+    """The [[paint]] shapes, checked, each on the terrain."""
+    with where(path, "[[paint]] "):
+        if not isinstance(value, list):
+            raise ValueError(f"must be an array of tables [[paint]], got {value!r}")
+    paints = []
+    for k, table in enumerate(value):
+        with where(path, f"[[paint]] #{k + 1} "):
+            paints.append(read_kind(table, "shape", _PAINT))
+            check_paint_inside(paints[-1], base)
+    return paints
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Stage:
     """A loaded stage (see the module docstring): the built terrain, the route and the spawn."""
@@ -231,24 +256,24 @@ class Stage:
     def _from_dict(cls, data: dict[str, Any], path: Path) -> "Stage":
         with where(path, ""):
             top = read(data, _TOP)
+            if (top["route"] is None) == (top["roads"] is None):
+                raise ValueError("give [route] (a stage of one road) or [[roads]] (a road network), "
+                                 + ("not both" if top["route"] is not None else "one of them"))
         with where(path, "[terrain] "):
             kind, t = read_kind(top["terrain"], "kind", _TERRAIN)
             base = base_terrain(t, kind, path.parent)
+        paints = _paints(top["paint"], base, path)
+        if top["roads"] is not None:
+            return cls._network_stage(top, base, paints, path)
         with where(path, "[route] "):
             r = read(top["route"], _ROUTE)
             route = Route.from_waypoints(r["waypoints"], width=r["road_width"], closed=r["closed"], surface=r["surface"],
                                          speed_limits=r["speed_limits"], patches=r["patches"])
             check_margin(route, base)
             jumps = check_jumps(r["jumps"], route.length)
-        with where(path, "[[paint]] "):
-            if not isinstance(top["paint"], list):
-                raise ValueError(f"must be an array of tables [[paint]], got {top['paint']!r}")
-        paints = []
-        for k, table in enumerate(top["paint"]):
-            with where(path, f"[[paint]] #{k + 1} "):
-                paints.append(read_kind(table, "shape", _PAINT))
-                check_paint_inside(paints[-1], base)
         with where(path, "[spawn] "):
+            if top["spawn"] is None:
+                raise ValueError("missing required table [spawn]")
             layout, sp = read_kind(top["spawn"], "layout", _SPAWN)
             lanes = sp.get("lanes", 1)
             if lanes > route.width / MIN_LANE_WIDTH:  # (int vs float: exact, even for a huge lanes)
@@ -262,6 +287,25 @@ class Stage:
             except ValueError as e:  # e.g. jumps raising heights beyond float32
                 raise ValueError(f"the graded road and its jumps give an invalid terrain: {e}") from None
         return cls(top["name"], top["description"], path, terrain, route, layout, sp["spacing"], lanes)
+
+    @classmethod
+    def _network_stage(cls, top: dict[str, Any], base: Terrain, paints: list, path: Path) -> "Stage":
+        """A stage of [[roads]], [[junctions]] and [[routes]]: every road checked and graded, a spread start."""
+        with where(path, ""):
+            network = Network.from_tables(top["roads"], top["junctions"], top["routes"])
+        for road in network.roads:
+            with where(path, f"[[roads]] {road.name!r} "):
+                check_margin(road.route, base)
+                check_road_cells(road.route, base, road.shoulder)
+        with where(path, "[spawn] "):
+            _, sp = read_kind(top["spawn"] or {"layout": "spread"}, "layout", {"spread": _SPAWN_QUEUE})
+        with where(path, "[[roads]] "):
+            try:
+                terrain = build_network_terrain(base, network, paints)
+            except ValueError as e:
+                raise ValueError(f"the graded roads give an invalid terrain: {e}") from None
+        return cls(top["name"], top["description"], path, terrain, network.routes[0].path, "spread", sp["spacing"], 1,
+                   network=network)
 
     # --- start, finish and spawning ---
 
@@ -355,17 +399,46 @@ class Stage:
             raise ValueError(f"seed={seed!r}: must be an integer >= 0 and < 2**64")
         k = np.arange(n)
         lane = k % self.spawn_lanes
-        if self.spawn_layout == "spread":
-            s = self.spread_s(n)
-        else:  # later waves stand on the slots of the first (waves())
-            slot = self.waves(n)[0]
-            s = self._field(min(n, self.start_slots), lane[: self.start_slots])[slot]
-        lateral = self.route.width * (0.5 - (lane + 0.5) / self.spawn_lanes)  # lane 0 on the left
         # Philox is counter-based: car k always gets draws 2k, 2k + 1 of the seed's stream.
         jitter = np.random.Generator(np.random.Philox(key=int(seed))).uniform(-1.0, 1.0, size=(n, 2))
-        points, yaw, _ = self.route.at(s + SPAWN_JITTER[0] * jitter[:, 0])
+        if self.is_network:
+            route, s, lateral = self.network_start(n, seed)
+            points, yaw, _ = self.paths.at(route, s + SPAWN_JITTER[0] * jitter[:, 0])
+        else:
+            if self.spawn_layout == "spread":
+                s = self.spread_s(n)
+            else:  # later waves stand on the slots of the first (waves())
+                slot = self.waves(n)[0]
+                s = self._field(min(n, self.start_slots), lane[: self.start_slots])[slot]
+            lateral = self.route.width * (0.5 - (lane + 0.5) / self.spawn_lanes)  # lane 0 on the left
+            points, yaw, _ = self.route.at(s + SPAWN_JITTER[0] * jitter[:, 0])
         lateral = lateral + SPAWN_JITTER[1] * jitter[:, 1]
         return points[:, 0] - np.sin(yaw) * lateral, points[:, 1] + np.cos(yaw) * lateral, yaw
+
+    @property
+    def is_network(self) -> bool:
+        """Whether the stage is a road network ([[roads]]) rather than one road ([route])."""
+        return not self.network.one_road
+
+    def start_plan(self, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """(route (n,), s (n,) [m]) each car's route and its position along it at a spread start
+        (before the jitter); every car on the one route of a one-road stage."""
+        if self.is_network:
+            route, s, _ = self.network_start(n, seed)
+            return route, s
+        return np.zeros(n, np.int64), self.spread_s(n)
+
+    def network_start(self, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(route, s, lateral) (n,) of a network's spread start: its slots (world/placement.py) at
+        ``lane_spacing(n)``, a field at a density filling them in order (each road from its start),
+        an even field spread over all of them."""
+        cache = self.__dict__.setdefault("_starts", {})
+        if (n, seed) not in cache:
+            spacing = self.lane_spacing(n)
+            sl = slots(self.network, spacing, seed)
+            pick = np.arange(n) if self.spawn_density is not None else (np.arange(n) * len(sl.route)) // max(n, 1)
+            cache[(n, seed)] = (sl.route[pick], sl.s[pick], sl.lateral[pick])
+        return cache[(n, seed)]
 
     def _field(self, n: int, lane: np.ndarray) -> np.ndarray:
         """Arc lengths of a grid or queue of n cars behind the start line."""
@@ -378,6 +451,8 @@ class Stage:
         road shared evenly, or 1000 / density (``spawn_density``). ValueError, naming the stage,
         the density and what the road holds, if the field does not fit or is denser than the
         stage's [spawn] spacing allows."""
+        if self.is_network:
+            return self._network_spacing(n)
         closed, length, lanes = self.route.closed, self.route.length, self.spawn_lanes
         usable = length if closed else length - 2 * START_MARGIN
         densest = 1000.0 / self.spawn_spacing  # [cars/km/lane]
@@ -390,14 +465,40 @@ class Stage:
                                  f"[spawn] spacing={self.spawn_spacing:g} m allows at most {holds} cars "
                                  f"({densest:.0f} cars/km/lane)")
             return spacing
-        if self.spawn_density > densest:
-            raise ValueError(f"density={self.spawn_density:g}: stage {self.name}'s [spawn] spacing="
-                             f"{self.spawn_spacing:g} m allows at most {densest:.0f} cars/km/lane")
+        self._check_density(densest)
         spacing = 1000.0 / self.spawn_density
         capacity = int(usable // spacing) * lanes
         if n > capacity:
             raise ValueError(f"stage {self.name}: {n} cars do not fit at density={self.spawn_density:g} cars/km/lane: "
                              f"{road} holds {capacity} at that density (at most {holds} at {densest:.0f})")
+        return spacing
+
+    def _check_density(self, densest: float) -> None:
+        if self.spawn_density is not None and self.spawn_density > densest:
+            raise ValueError(f"density={self.spawn_density:g}: stage {self.name}'s [spawn] spacing="
+                             f"{self.spawn_spacing:g} m allows at most {densest:.0f} cars/km/lane")
+
+    def _network_spacing(self, n: int) -> float:
+        """lane_spacing of a network: its slots (world/placement.py) counted at a spacing."""
+        densest = 1000.0 / self.spawn_spacing
+        lane_km = driven_lane_length(self.network) / 1000.0
+        holds = len(slots(self.network, self.spawn_spacing, 0).route)
+        where = f"its {lane_km:.1f} lane-km that routes drive"
+        if self.spawn_density is not None:
+            self._check_density(densest)
+            spacing = 1000.0 / self.spawn_density
+            capacity = len(slots(self.network, spacing, 0).route)
+            if n > capacity:
+                raise ValueError(f"stage {self.name}: {n} cars do not fit at density={self.spawn_density:g} "
+                                 f"cars/km/lane: {where} hold {capacity} at that density (at most {holds} at "
+                                 f"{densest:.0f})")
+            return spacing
+        if n > holds:
+            raise ValueError(f"stage {self.name}: {n} cars do not fit: {where} hold at most {holds} "
+                             f"([spawn] spacing={self.spawn_spacing:g} m, {densest:.0f} cars/km/lane)")
+        spacing = max(lane_km * 1000.0 / max(n, 1), self.spawn_spacing)
+        while len(slots(self.network, spacing, 0).route) < n:  # junctions and ends take some room
+            spacing = max(0.97 * spacing, self.spawn_spacing)
         return spacing
 
     def spread_s(self, n: int) -> np.ndarray:
