@@ -324,6 +324,8 @@ class AutopilotDriver(Driver):
         self.closed = self.paths.closed[self.car_route]
         self.route_length = self.paths.length[self.car_route]
         self.finish_s = finish_s(self.route_length, self.closed)
+        # On a road network cars of every route queue on the carriageways they share.
+        self.carriageways = stage.carriageways if getattr(stage, "is_network", False) else None
         index = np.arange(self.n) if getattr(self, "car_index", None) is None else self.car_index
         if len(index) != self.n:
             raise ValueError(f"AutopilotDriver: set up for {len(index)} cars (for_cars), the fleet has {self.n}")
@@ -462,12 +464,13 @@ class AutopilotDriver(Driver):
         safe = np.sqrt(v_ahead**2 + 2.0 * a_brake * np.maximum(gap - self.GAP_MIN, 0.0))
         return np.minimum(v_road, np.where(np.isfinite(gap), np.minimum(follow, safe), np.inf))
 
-    def leaders(self, query, progress, lateral, blocking):
+    def leaders(self, query, progress, lateral, blocking, queues=None):
         """(ahead, gap) for the cars ``query`` (indices): the nearest blocking car ahead in its lane
         (among the next few cars along the route, the first whose body overlaps it sideways) and
         the gap to it, bumper to bumper [m] (np.inf and any index where there is none).
-        progress, lateral, blocking: (n,), every car."""
-        key, pos, period = self.queues(progress)
+        progress, lateral, blocking: (n,), every car; ``queues``: (key, position, period) of every
+        car, if not ``queues(progress)`` (e.g. positions flipped, to find the cars behind)."""
+        key, pos, period = self.queues(progress) if queues is None else queues
         idx = np.flatnonzero(blocking)
         if len(idx) == 0:
             return np.zeros(len(query), int), np.full(len(query), np.inf)
@@ -488,16 +491,24 @@ class AutopilotDriver(Driver):
             gap = np.where(wrap, np.mod(pos[cand] - pos[query, None], period[query, None]),
                            np.where(ahead_open, pos[cand] - pos[query, None], np.inf))
         gap = np.where((key[cand] == key[query, None]) & (size > 0)[:, None], gap, np.inf)
-        overlap = np.abs(lateral[cand] - lateral[query, None]) < 0.5 * (self.width[cand] + self.width[query, None]) + 0.3
-        gap = np.where(overlap & (cand != query[:, None]), gap, np.inf)
+        gap = np.where(self.side_by_side(cand, query, lateral) & (cand != query[:, None]), gap, np.inf)
         j = np.argmin(gap, axis=1)
         rows = np.arange(len(query))
         ahead = cand[rows, j]
         return ahead, gap[rows, j] - 0.5 * (self.length[query] + self.length[ahead])
 
+    def side_by_side(self, cand, query, lateral) -> np.ndarray:
+        """(q, k) bool: whether each candidate car overlaps its query car sideways (so one is in the
+        other's lane): their offsets closer than half their widths + 0.3 m."""
+        return np.abs(lateral[cand] - lateral[query, None]) < 0.5 * (self.width[cand] + self.width[query, None]) + 0.3
+
     def queues(self, progress) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(key, position, period) per car: cars with one key queue on one carriageway, ordered by
         position [m] along it, wrapping every ``period`` [m] (inf: an open road). Here each route
-        is a queue of its own (its cars' route positions, wrapped on a closed route)."""
+        is a queue of its own (its cars' route positions, wrapped on a closed route); on a road
+        network each carriageway is (``Stage.carriageways``)."""
+        if self.carriageways is not None:
+            key, pos, period, _ = self.carriageways.position(self.car_route, progress)
+            return key, pos, period
         pos = np.where(self.closed, np.mod(progress, self.route_length), progress)
         return self.car_route, pos, np.where(self.closed, self.route_length, np.inf)

@@ -30,9 +30,11 @@ import dataclasses
 
 import numpy as np
 
-from ..base import rng
+from ..base import quat, rng
 from .drivers import DEFAULT_CONTROL_HZ, AutopilotDriver
-from .idm import IDMParams, equilibrium_speed, idm_acceleration
+from .idm import IDMParams, MOBILParams, equilibrium_speed, idm_acceleration
+from .junctions import JunctionRules
+from .lanes import LANE_RATE, LaneChoice, changes
 
 RESPONSE = 0.6  # [s] τ: the speed target is v + a·τ
 STOP_SPEED = 0.05  # [m/s] a speed target below this is a stop: the brake is held
@@ -46,10 +48,11 @@ class TrafficDriver(AutopilotDriver):
     (× the car's pace, a hash of (seed, car) in [0.85, 1]); ``noise`` [m/s²] and ``noise_time`` [s]:
     the driver noise (module docstring), off at noise = 0."""
 
-    def __init__(self, *, idm: IDMParams | None = None, desired_speed: float = 30.0, noise: float = 0.0,
-                 noise_time: float = 2.0, seed: int = 0, control_hz: float = DEFAULT_CONTROL_HZ):
+    def __init__(self, *, idm: IDMParams | None = None, mobil: MOBILParams | None = None, desired_speed: float = 30.0,
+                 noise: float = 0.0, noise_time: float = 2.0, seed: int = 0, control_hz: float = DEFAULT_CONTROL_HZ):
         super().__init__(seed=seed, top_speed=desired_speed, control_hz=control_hz)
         self.idm = validate_per_car(idm or IDMParams())
+        self.mobil = (mobil or MOBILParams()).validate()
         if not (isinstance(noise, (int, float)) and np.isfinite(noise) and noise >= 0):
             raise ValueError(f"noise={noise!r}: must be a number >= 0 [m/s²]")
         if not (isinstance(noise_time, (int, float)) and np.isfinite(noise_time) and noise_time > 0):
@@ -84,6 +87,15 @@ class TrafficDriver(AutopilotDriver):
         self.per_car = {f.name: per_car(getattr(self.idm, f.name), self.n, f.name)
                         for f in dataclasses.fields(IDMParams)}
         self.xi = np.zeros(self.n)  # [m/s²] each car's driver noise
+        network = getattr(stage, "is_network", False)
+        self.rules = JunctionRules(stage.network, stage.carriageways) if network else None
+        self.lane_choice = LaneChoice(stage.network, stage.carriageways, self.mobil) if network else None
+        self.time = fleet.time
+        if network:  # each car's lane on its carriageway, from where it starts
+            progress, lateral = self.tracker.progress, self.tracker.lateral
+            key, _, _, _ = self.carriageways.position(self.car_route, progress)
+            self.lane_index = self.lane_choice.lane_of(key // 2, lateral)
+            self.lane_target = lateral.copy()
 
     def state_dict(self) -> dict:
         return {**super().state_dict(), "xi": self.xi}
@@ -93,9 +105,39 @@ class TrafficDriver(AutopilotDriver):
         self.xi = np.array(d.get("xi", np.zeros(self.n)))
 
     def controls(self, t, state):
+        self.time = t  # the lights' phase (following)
         if self.noise > 0:
             self.advance_noise(t)
+        if self.lane_choice is not None:
+            self.choose_lanes(t, state)
         return super().controls(t, state)
+
+    def choose_lanes(self, t, state) -> None:
+        """On a network: each car's lane (runs/lanes.py) and its lateral offset eased towards it."""
+        progress, lateral = self.tracker.update(t, state.position[:, 0], state.position[:, 1], still=state.parked)
+        live = np.flatnonzero(~(state.parked | state.off_terrain | state.diverged))
+        if live.size == 0:
+            return
+        choice = self.lane_choice
+        key, _, _, leg = self.carriageways.position(self.car_route, progress)
+        road = key // 2
+        lane = np.minimum(self.lane_index, choice.lanes[road] - 1)
+        want, self.to_turn = choice.wanted(self.car_route, leg, progress, road, lane)
+        fwd = quat.rotate(state.orientation[live], np.array([1.0, 0.0, 0.0]))
+        speeds = np.zeros(self.n)
+        speeds[live] = np.maximum(np.einsum("ij,ij->i", state.velocity[live], fwd), 0.0)
+        p = IDMParams(**{k: v[live] for k, v in self.per_car.items()})
+        limit = self.paths.sample(self.paths.speed_limit, self.car_route[live], progress[live])
+        v0 = np.maximum(np.minimum(self.top_speed * self.pace[live], limit), 0.1)
+        finished = ~self.closed & (progress >= self.finish_s)
+        lane[live] = changes(self, live, state, progress, lateral, speeds, finished, p, v0, self.mobil, road, lane,
+                             want, self.blocking(state, finished))
+        self.lane_index = lane
+        self.wrong_lane = want != lane  # (n,) not yet in the lane its turn needs: it waits at the turn
+        target = choice.offset(road[live], lane[live])
+        self.lane_target[live] = target
+        step = LANE_RATE / self.control_hz
+        self.lane[live] = self.lane[live] + np.clip(target - self.lane[live], -step, step)
 
     def advance_noise(self, t: float) -> None:
         """ξ one control step on (module docstring); η from (seed, global car, control step)."""
@@ -114,10 +156,29 @@ class TrafficDriver(AutopilotDriver):
     def start_speeds(self, stage, s, gap, index, route=None) -> np.ndarray:
         """The IDM's equilibrium speed for each car's gap (``idm.equilibrium_speed``), its desired
         speed v0 the road speed there (the autopilot's ``road_speed``): a spread field starts as a
-        uniform flow."""
+        uniform flow; on a network no faster than stops it at its next stop line at its comfortable
+        deceleration b (a car started just before a red light can stop for it)."""
         pace = rng.uniform(self.seed, 1, index, 0.85, 1.0)
         p = IDMParams(**{f.name: per_car_at(getattr(self.idm, f.name), index) for f in dataclasses.fields(IDMParams)})
-        return equilibrium_speed(gap, self.road_speed(stage, s, pace, route), p)
+        v = equilibrium_speed(gap, self.road_speed(stage, s, pace, route), p)
+        if getattr(stage, "is_network", False):  # able to stop at the next stop line comfortably
+            rules = JunctionRules(stage.network, stage.carriageways)
+            key, pos, _, _ = stage.carriageways.position(route, s)
+            nxt, _ = rules.nearby(key, pos)
+            line = np.where(nxt >= 0, rules.pos[nxt] - rules.reach[nxt] - pos, np.inf)
+            v = np.minimum(v, np.sqrt(2.0 * p.comfort_decel * np.maximum(line, 0.0)))
+        return v
+
+    def side_by_side(self, cand, query, lateral) -> np.ndarray:
+        """The autopilot's test, but on a network a car changing lane takes both lanes: from its
+        offset to its new lane's (``lane_target``), so the cars in either see it."""
+        if self.lane_choice is None:
+            return super().side_by_side(cand, query, lateral)
+        lo = np.minimum(lateral, self.lane_target)[cand] - 0.5 * self.width[cand]
+        hi = np.maximum(lateral, self.lane_target)[cand] + 0.5 * self.width[cand]
+        q = lateral[query, None]
+        half = 0.5 * self.width[query, None] + 0.3
+        return (q + half > lo) & (q - half < hi)
 
     def pedals(self, v_target, v):
         """The autopilot's pedals, but a car asked to stop stops: the coasting band above the target
@@ -134,8 +195,16 @@ class TrafficDriver(AutopilotDriver):
         ahead, gap = self.leaders(live, progress, lateral, self.blocking(state, finished))
         closing = np.where(np.isfinite(gap), speed - speeds[ahead], 0.0)
         p = IDMParams(**{k: v[live] for k, v in self.per_car.items()})
-        a = idm_acceleration(speed, np.maximum(v_road, 0.1), gap, closing, p) + self.xi[live]
-        return np.maximum(speed + a * RESPONSE, 0.0)
+        v0 = np.maximum(v_road, 0.1)
+        a = idm_acceleration(speed, v0, gap, closing, p)
+        if self.rules is not None:  # a stop line to stop at: a standing car there
+            key, pos, _, leg = self.carriageways.position(self.car_route, progress)
+            present = self.blocking(state, finished)
+            line = self.rules.stop_gaps(self.time, key, pos, speeds, self.per_car["comfort_decel"], present,
+                                        self.car_route, leg)[live]
+            line = np.minimum(line, np.where(self.wrong_lane[live], self.to_turn[live], np.inf))
+            a = np.minimum(a, idm_acceleration(speed, v0, line - 0.5 * self.length[live], speed, p))
+        return np.maximum(speed + (a + self.xi[live]) * RESPONSE, 0.0)
 
 
 def validate_per_car(p: IDMParams) -> IDMParams:

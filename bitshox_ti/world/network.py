@@ -165,6 +165,22 @@ class Network:
     def road_index(self, name: str) -> int:
         return [r.name for r in self.roads].index(name)
 
+    def turns(self) -> np.ndarray:
+        """(routes, most legs) int: how each leg of each route ends: +1 turning left, −1 right, 0 on
+        (the path's heading from 1 m before the leg's stop line to 25 m after it turns by more than
+        0.3 rad, anticlockwise: left)."""
+        legs = max(len(r.legs) for r in self.routes)
+        out = np.zeros((len(self.routes), legs), np.int64)
+        for i, route in enumerate(self.routes):
+            path = route.path
+            for k in range(len(route.legs) - (0 if route.closed else 1)):
+                before = path.at(np.array([max(route.leg_end_s[k] - 1.0, 0.0)]))[1][0]
+                after_s = route.leg_end_s[k] + 25.0
+                after = path.at(np.array([after_s % path.length if route.closed else after_s]))[1][0]
+                turn = (after - before + np.pi) % (2 * np.pi) - np.pi
+                out[i, k] = 1 if turn > 0.3 else (-1 if turn < -0.3 else 0)
+        return out
+
     @classmethod
     def single(cls, route: Route, lanes: int, name: str = "route") -> "Network":
         """The network of a one-road stage: the route as a one-way road of ``lanes`` lanes, one route."""

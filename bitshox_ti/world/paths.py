@@ -177,6 +177,37 @@ class PathTracker:
         return self.progress, self.lateral
 
 
+class Carriageways:
+    """Where on the roads of a network the cars of its routes are: each path sample's road, its
+    direction and position along the road (``NetworkRoute.on_road``), laid out as ``Paths`` lays
+    the samples, so that a fleet's cars map to (carriageway, position) in one lookup. A carriageway
+    is one road's lanes one way: cars on it queue behind each other, whatever their routes."""
+
+    def __init__(self, network, paths: Paths):
+        self.road = np.concatenate([np.array([r for r, *_ in route.legs])[route.leg_of_sample] for route in network.routes])
+        self.direction = np.concatenate([np.array([d for _, d, *_ in route.legs])[route.leg_of_sample]
+                                         for route in network.routes])
+        self.road_s = np.concatenate([route.road_s for route in network.routes])
+        self.leg = np.concatenate([route.leg_of_sample for route in network.routes])
+        self.road_length = np.array([r.route.length for r in network.roads])
+        self.road_closed = np.array([r.route.closed for r in network.roads])
+        self.paths = paths
+
+    def position(self, route: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(carriageway key, position [m] along it in the direction of travel, period [m] (inf: an
+        open road), leg) of cars at path positions s on routes ``route`` (n,)."""
+        index, t = self.paths.locate(route, s)
+        nxt = self.paths.next[index]
+        road, direction = self.road[index], self.direction[index]
+        same = (self.road[nxt] == road) & (self.direction[nxt] == direction)
+        along = np.where(same, (1 - t) * self.road_s[index] + t * self.road_s[nxt], self.road_s[index])
+        length = self.road_length[road]
+        pos = np.where(direction > 0, along, length - along)
+        closed = self.road_closed[road]
+        pos = np.where(closed, np.mod(pos, length), pos)
+        return 2 * road + (direction > 0), pos, np.where(closed, length, np.inf), self.leg[index]
+
+
 def finish_s(length: np.ndarray, closed: np.ndarray) -> np.ndarray:
     """[m] where a route's finish is: a closed route's at its start again (s = length), an open
     one's a flying finish FINISH_RUNOFF (or 15 % of a shorter route) before its end, leaving room

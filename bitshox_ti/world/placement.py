@@ -16,6 +16,7 @@ import numpy as np
 
 from ..base import rng
 from .network import Network
+from .paths import finish_s
 
 JUNCTION_CLEAR = 2.0  # [m] beyond half the crossing road's width
 ROUTE_STREAM = 3  # rng stream of the slots' route draws
@@ -34,11 +35,12 @@ class Slots:
 
 def _covers(network: Network) -> dict[tuple[int, int], list[tuple[int, int, float, float]]]:
     """{(road, direction): [(route, leg, u_from, u_to)]}: the stretches of each carriageway a route
-    drives, u [m] along the road in the direction of travel from its start."""
+    drives before its finish, u [m] along the road in the direction of travel from its start."""
     out: dict[tuple[int, int], list] = {}
     for ri, route in enumerate(network.routes):
+        before_finish = route.path.s <= finish_s(route.path.length, route.closed)  # not past an open route's finish
         for i, (r, d, *_ends) in enumerate(route.legs):
-            on = route.leg_of_sample == i
+            on = (route.leg_of_sample == i) & before_finish
             if not on.any():
                 continue
             length = network.roads[r].route.length

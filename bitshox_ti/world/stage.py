@@ -117,7 +117,7 @@ from .build import (
 )
 from .checks import REQUIRED, Schema, as_is, boolean, integer, number, pair, read, read_kind, show, surface, text, where
 from .network import Network
-from .paths import FINISH_RUNOFF, Paths
+from .paths import FINISH_RUNOFF, Carriageways, Paths
 from .placement import driven_lane_length, slots
 from .route import Route
 
@@ -237,6 +237,11 @@ class Stage:
     def paths(self) -> Paths:
         """The paths of the network's routes, for per-car lookups (``bitshox_ti.world.paths``)."""
         return Paths([r.path for r in self.network.routes])
+
+    @functools.cached_property
+    def carriageways(self) -> Carriageways:
+        """Which carriageway of which road each route's path is on (``bitshox_ti.world.paths``)."""
+        return Carriageways(self.network, self.paths)
 
     @classmethod
     def load(cls, path_or_name: str | Path) -> "Stage":

@@ -1,0 +1,104 @@
+"""Lanes on a road network for the traffic driver: the lane a car keeps, the one it needs before a
+turn, and lane changes by MOBIL (Kesting, Treiber & Helbing 2007; the law in runs/idm.py).
+
+Each car has a lane index on its carriageway (0 the leftmost). Within ``TURN_LANE_DISTANCE`` of the
+end of a leg that turns, it wants the turn's lane (left turns: the leftmost, right turns: the
+rightmost) and changes towards it one lane at a time whenever that is safe: the car behind in the
+new lane would not have to brake harder than MOBIL's b_safe, and there is room ahead; a car not in
+it by the end of its leg waits there (the traffic driver stops it at the leg's end). Elsewhere a
+car changes lane when MOBIL says so (safe, and its own advantage plus politeness × its followers'
+exceeds the threshold, with a bias towards the right lane). The car's lateral offset follows its
+lane at ``LANE_RATE``; on a new road its lane index is kept within the road's lanes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .idm import IDMParams, MOBILParams, idm_acceleration, mobil_change
+
+TURN_LANE_DISTANCE = 120.0  # [m] before a turn, where a car wants the turn's lane
+LANE_RATE = 1.0  # [m/s] lateral speed of a lane change (a 3.5 m lane in 3.5 s)
+MIN_ROOM = 1.0  # [m] bumper to bumper, the least room ahead and behind in a new lane
+
+
+class LaneChoice:
+    """The lanes of a traffic driver's cars on a network (module docstring)."""
+
+    def __init__(self, network, carriageways, mobil: MOBILParams | None = None):
+        self.network, self.carriageways = network, carriageways
+        self.mobil = (mobil or MOBILParams()).validate()
+        self.lanes = np.array([r.lanes for r in network.roads])
+        self.lane_width = np.array([r.lane_width for r in network.roads])
+        self.carriageway = np.array([r.carriageway for r in network.roads])
+        self.turn = network.turns()  # (routes, legs): −1 right, 0 straight, +1 left at the leg's end
+
+    def offset(self, road: np.ndarray, lane: np.ndarray) -> np.ndarray:
+        """[m] a lane's centre from its carriageway's centre, + left."""
+        return self.carriageway[road] / 2 - (lane + 0.5) * self.lane_width[road]
+
+    def lane_of(self, road: np.ndarray, lateral: np.ndarray) -> np.ndarray:
+        """The lane a lateral offset lies in, within the road's lanes."""
+        lane = np.floor((self.carriageway[road] / 2 - lateral) / self.lane_width[road])
+        return np.clip(lane, 0, self.lanes[road] - 1).astype(np.int64)
+
+    def wanted(self, route, leg, progress, road, lane) -> tuple[np.ndarray, np.ndarray]:
+        """(lane, to_end [m]): the lane each car needs (the turn's near a turn, else the one it is
+        in) and how far it is from the end of its leg (where it turns)."""
+        turn = self.turn[route, np.minimum(leg, self.turn.shape[1] - 1)]
+        to_end = np.full(len(route), np.inf)
+        for r in np.unique(route):
+            on = route == r
+            ends = self.network.routes[r].leg_end_s
+            to_end[on] = ends[np.minimum(leg[on], len(ends) - 1)] - progress[on]
+        near = (to_end > 0) & (to_end < TURN_LANE_DISTANCE)
+        want = np.where(near & (turn > 0), 0, np.where(near & (turn < 0), self.lanes[road] - 1, lane))
+        return np.clip(want, 0, self.lanes[road] - 1), to_end
+
+
+def changes(driver, live, state, progress, lateral, speed_all, finished, p: IDMParams, v0, mobil: MOBILParams,
+            road, lane, want, blocking) -> np.ndarray:
+    """(len(live),) the lane each live car moves to this control step: one lane towards ``want``
+    where that is safe (a mandatory change before a turn), else MOBIL's choice of left, right or
+    none. ``driver`` finds the cars ahead and behind (its ``leaders`` over its queues)."""
+    key, pos, period = driver.queues(progress)
+    flipped = np.where(np.isfinite(period), np.mod(period - pos, np.where(np.isfinite(period), period, 1.0)),
+                       float(np.max(pos, initial=0.0)) + 1.0 - pos)
+    behind_queues = (key, flipped, period)
+    v = speed_all[live]
+    ahead, gap = driver.leaders(live, progress, lateral, blocking)
+    a_now = idm_acceleration(v, v0, gap, v - speed_all[ahead], p)
+    follower, back_gap = driver.leaders(live, progress, lateral, blocking, behind_queues)
+    best = lane[live].copy()
+    best_gain = np.zeros(len(live))
+    lanes = driver.lane_choice.lanes[road[live]]
+    for step in (-1, 1):  # −1: to the left (a lower index), +1: to the right
+        target = lane[live] + step
+        possible = (target >= 0) & (target < lanes)
+        if not possible.any():
+            continue
+        moved = lateral.copy()
+        moved[live] = driver.lane_choice.offset(road[live], np.clip(target, 0, lanes - 1))
+        new_ahead, new_gap = driver.leaders(live, progress, moved, blocking)
+        new_follower, new_back = driver.leaders(live, progress, moved, blocking, behind_queues)
+        a_new = idm_acceleration(v, v0, new_gap, v - speed_all[new_ahead], p)
+        fv = speed_all[new_follower]
+        has_nf = np.isfinite(new_back)
+        nf_now = np.where(has_nf, idm_acceleration(fv, v0, new_gap + new_back + driver.length[live], fv
+                                                   - speed_all[new_ahead], p), 0.0)
+        nf_new = np.where(has_nf, idm_acceleration(fv, v0, new_back, fv - v, p), 0.0)
+        ov = speed_all[follower]
+        has_of = np.isfinite(back_gap)
+        of_now = np.where(has_of, idm_acceleration(ov, v0, back_gap, ov - v, p), 0.0)
+        of_new = np.where(has_of, idm_acceleration(ov, v0, back_gap + gap + driver.length[live], ov
+                                                   - speed_all[ahead], p), 0.0)
+        room = (new_gap > MIN_ROOM) & (new_back > MIN_ROOM)
+        safe = room & (nf_new >= -mobil.safe_decel)
+        bias = np.where(step > 0, mobil.keep_right_bias, -mobil.keep_right_bias)
+        mandatory = np.sign(want[live] - lane[live]) == step
+        gain = (a_new - a_now) + mobil.politeness * ((nf_new - nf_now) + (of_new - of_now)) + bias
+        worth = mobil_change(a_now, a_new, nf_now, nf_new, of_now, of_new, mobil, bias) & (want[live] == lane[live])
+        go = possible & safe & (mandatory | worth) & ((gain > best_gain) | mandatory)
+        best = np.where(go, target, best)
+        best_gain = np.where(go, np.where(mandatory, np.inf, gain), best_gain)
+    return best
