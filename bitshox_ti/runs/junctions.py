@@ -4,10 +4,11 @@ Every junction a carriageway passes has a stop line, half the widest crossing ro
 ``TURN_TRIM`` before the junction's point. A car approaching it (the next junction along its
 carriageway) must stop there (its stop line is a standing car ahead for the IDM) when
 
-- lights: its road's signal is red, or amber and the car can still stop at its comfortable
-  deceleration b (the last ``AMBER`` seconds of each phase are amber for the roads it gives
-  green; a car that cannot stop by then is through before red: its stopping distance exceeds the
-  distance it covers during the amber);
+- lights: its road's signal is red, or amber and the car can still stop braking at
+  ``AMBER_DECEL`` (the last seconds of each phase are amber for the roads it gives green: at least
+  ``AMBER``, and v/(2·AMBER_DECEL) for the fastest speed limit v of the junction's roads, so a car
+  that cannot stop when amber shows, d < v²/(2·AMBER_DECEL), is over the line within
+  d/v < v/(2·AMBER_DECEL) seconds, before red: no car enters on red);
 - priority: its road's priority is below the junction's highest, and a car on a road of that
   priority is in the junction or would reach it within ``GAP_ACCEPT`` seconds (gap acceptance: a
   yield road waits for a gap, e.g. Treiber & Kesting, Traffic Flow Dynamics, 2013, §14.4);
@@ -25,7 +26,9 @@ import numpy as np
 
 from ..world.network import TURN_TRIM
 
-AMBER = 3.0  # [s] the end of each green phase
+AMBER = 3.0  # [s] the end of each green phase, at least
+AMBER_DECEL = 3.5  # [m/s²] a car that can stop for amber braking this hard stops
+UNLIMITED = 30.0  # [m/s] the speed a road without a limit counts with for the amber
 GAP_ACCEPT = 6.0  # [s] the gap a yielding car needs before the next main-road car arrives (critical gaps: 5–7 s)
 CREEP_SPEED = 1.0  # [m/s] a car slower than this counts as arriving at this speed (time to junction)
 
@@ -56,6 +59,8 @@ class JunctionRules:
         where = {(int(k), int(j)): e for e, (k, j) in enumerate(zip(self.key, self.junction))}
         self.opposite = np.array([where.get((int(k) ^ 1, int(j)), -1) for k, j in zip(self.key, self.junction)], np.int64)
         self.left_turn = network.turns() > 0  # (routes, legs) bool: the leg ends turning left
+        fastest = [max(min(network.roads[r].speed_limit, UNLIMITED) for r in jn.roads) for jn in network.junctions]
+        self.amber = np.maximum(AMBER, np.array(fastest) / (2 * AMBER_DECEL))  # [s] per junction
         priority = np.array([r.priority for r in network.roads])
         top = np.array([max(priority[list(jn.roads)]) for jn in network.junctions] or [0])
         self.road_priority = priority[self.key // 2]
@@ -69,11 +74,11 @@ class JunctionRules:
         prv = np.where((k > 0) & (self.key[np.maximum(k - 1, 0)] == key), k - 1, -1)
         return nxt, prv
 
-    def stop_gaps(self, t: float, key, pos, speed, decel, present, route, leg) -> np.ndarray:
+    def stop_gaps(self, t: float, key, pos, speed, present, route, leg) -> np.ndarray:
         """(n,) [m] from each car (front bumper not counted) to the stop line where it must stop,
-        inf where it may go. key, pos: its carriageway and position; speed [m/s]; decel: its
-        comfortable deceleration b [m/s²]; present: (n,) the cars on the road (those others yield
-        to); route, leg: where on its route it is (a car turning left yields to oncoming traffic)."""
+        inf where it may go. key, pos: its carriageway and position; speed [m/s]; present: (n,) the
+        cars on the road (those others yield to); route, leg: where on its route it is (a car
+        turning left yields to oncoming traffic)."""
         n = len(key)
         gaps = np.full(n, np.inf)
         if len(self.key) == 0:
@@ -85,7 +90,7 @@ class JunctionRules:
         ahead = has & (to_line > 0)
         lights = np.array([jn.control == "lights" for jn in self.network.junctions])[self.junction[e]]
         arrival = self.arrivals(pos, speed, nxt, prv, present)
-        stop = ahead & lights & self.red(t, e, to_line, speed, decel)
+        stop = ahead & lights & self.red(t, e, to_line, speed)
         major = np.full(len(self.network.junctions), np.inf)
         np.minimum.at(major, self.junction[self.major], arrival[self.major])
         stop |= ahead & ~lights & ~self.major[e] & (major[self.junction[e]] < GAP_ACCEPT)
@@ -93,8 +98,8 @@ class JunctionRules:
         stop |= turning & (arrival[np.maximum(self.opposite[e], 0)] < GAP_ACCEPT)
         return np.where(stop, to_line, gaps)
 
-    def red(self, t, e, to_line, speed, decel) -> np.ndarray:
-        """Whether each car must stop for its light: red, or amber and it can stop comfortably."""
+    def red(self, t, e, to_line, speed) -> np.ndarray:
+        """Whether each car must stop for its light: red, or amber and it can stop (at AMBER_DECEL)."""
         out = np.zeros(len(e), bool)
         for junction in np.unique(self.junction[e]):
             jn = self.network.junctions[junction]
@@ -104,8 +109,8 @@ class JunctionRules:
             left = float(np.cumsum(jn.durations)[phase] - (t - jn.offset) % jn.cycle)
             at = self.junction[e] == junction
             green = np.isin(self.key[e] // 2, list(jn.phases[phase]))
-            amber = green & (left < AMBER)
-            can_stop = speed**2 / (2 * decel) <= to_line
+            amber = green & (left < self.amber[junction])
+            can_stop = speed**2 / (2 * AMBER_DECEL) <= to_line
             out |= at & (~green | (amber & can_stop))
         return out
 

@@ -62,8 +62,9 @@ def changes(driver, live, state, progress, lateral, speed_all, finished, p: IDMP
     where that is safe (a mandatory change before a turn), else MOBIL's choice of left, right or
     none. ``driver`` finds the cars ahead and behind (its ``leaders`` over its queues)."""
     key, pos, period = driver.queues(progress)
-    flipped = np.where(np.isfinite(period), np.mod(period - pos, np.where(np.isfinite(period), period, 1.0)),
-                       float(np.max(pos, initial=0.0)) + 1.0 - pos)
+    wraps = np.isfinite(period)
+    ring = np.where(wraps, period, 1.0)
+    flipped = np.where(wraps, np.mod(ring - pos, ring), float(np.max(pos, initial=0.0)) + 1.0 - pos)
     behind_queues = (key, flipped, period)
     v = speed_all[live]
     ahead, gap = driver.leaders(live, progress, lateral, blocking)

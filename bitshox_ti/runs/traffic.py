@@ -39,6 +39,7 @@ from .lanes import LANE_RATE, LaneChoice, changes
 RESPONSE = 0.6  # [s] τ: the speed target is v + a·τ
 STOP_SPEED = 0.05  # [m/s] a speed target below this is a stop: the brake is held
 HOLD_BRAKE = 0.3  # the brake pedal held at a stop (keeps a car still on a slope)
+SIDE_MARGIN = 1.0  # [m] beyond half their widths, how close sideways two cars on a network are in one lane
 NOISE_STREAM = 2  # rng stream of the driver noise (stream 1: the autopilot's paces)
 
 
@@ -171,13 +172,14 @@ class TrafficDriver(AutopilotDriver):
 
     def side_by_side(self, cand, query, lateral) -> np.ndarray:
         """The autopilot's test, but on a network a car changing lane takes both lanes: from its
-        offset to its new lane's (``lane_target``), so the cars in either see it."""
+        offset to its new lane's (``lane_target``), so the cars in either see it, with SIDE_MARGIN
+        for a car at an angle as it changes (cars in neighbouring lanes, 3.5 m apart, still pass)."""
         if self.lane_choice is None:
             return super().side_by_side(cand, query, lateral)
         lo = np.minimum(lateral, self.lane_target)[cand] - 0.5 * self.width[cand]
         hi = np.maximum(lateral, self.lane_target)[cand] + 0.5 * self.width[cand]
         q = lateral[query, None]
-        half = 0.5 * self.width[query, None] + 0.3
+        half = 0.5 * self.width[query, None] + SIDE_MARGIN
         return (q + half > lo) & (q - half < hi)
 
     def pedals(self, v_target, v):
@@ -200,8 +202,7 @@ class TrafficDriver(AutopilotDriver):
         if self.rules is not None:  # a stop line to stop at: a standing car there
             key, pos, _, leg = self.carriageways.position(self.car_route, progress)
             present = self.blocking(state, finished)
-            line = self.rules.stop_gaps(self.time, key, pos, speeds, self.per_car["comfort_decel"], present,
-                                        self.car_route, leg)[live]
+            line = self.rules.stop_gaps(self.time, key, pos, speeds, present, self.car_route, leg)[live]
             line = np.minimum(line, np.where(self.wrong_lane[live], self.to_turn[live], np.inf))
             a = np.minimum(a, idm_acceleration(speed, v0, line - 0.5 * self.length[live], speed, p))
         return np.maximum(speed + (a + self.xi[live]) * RESPONSE, 0.0)

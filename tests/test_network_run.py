@@ -1,0 +1,132 @@
+"""The traffic driver on road networks (runs/junctions.py, runs/lanes.py): whole runs on the test
+stages crossroads (lights) and t_junction (a yield road), checked from their trajectories: no car
+enters on red, the yield road waits for a gap, left turners take the left lane, nobody collides."""
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+import bitshox_ti as bs
+from bitshox_ti.runs.junctions import GAP_ACCEPT
+from bitshox_ti.runs.run import run
+from bitshox_ti.runs.traffic import TrafficDriver
+
+STAGES = Path(__file__).parent / "stages"
+CARS, SECONDS = 70, 80.0
+
+
+def drive(name, tmp_path_factory):
+    stage = bs.Stage.load(STAGES / f"{name}.toml")
+    path = tmp_path_factory.mktemp(name) / "t.parquet"
+    result = run(stage, [bs.CarSpec.preset("family")] * CARS, seconds=SECONDS, driver=TrafficDriver(),
+                 trajectory=path, trajectory_hz=10.0, stop_when_finished=False)
+    t = pq.read_table(path).to_pydict()
+    cols = {k: np.array(v) for k, v in t.items() if k != "preset"}
+    order = np.lexsort((cols["time"], cols["car"]))  # each car's samples in time order
+    return stage, result, {k: v[order] for k, v in cols.items()}
+
+
+@pytest.fixture(scope="module")
+def crossroads(tmp_path_factory):
+    return drive("crossroads", tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def t_junction(tmp_path_factory):
+    return drive("t_junction", tmp_path_factory)
+
+
+def crossings(cols, along, line, sign):
+    """(rows a, times) of each car's passing of a stop line: the coordinate ``along`` (x or y) of
+    its centre going from before ``line`` to past it, in the direction ``sign`` (+1: increasing),
+    between two consecutive samples; the time interpolated."""
+    q = sign * cols[along]
+    same = cols["car"][1:] == cols["car"][:-1]
+    a = np.flatnonzero(same & (q[:-1] < sign * line) & (q[1:] >= sign * line))
+    f = (sign * line - q[a]) / (q[a + 1] - q[a])
+    return a, cols["time"][a] + f * (cols["time"][a + 1] - cols["time"][a])
+
+
+def test_nobody_collides(crossroads, t_junction):
+    for _, result, cols in (crossroads, t_junction):
+        assert result["aggregates"]["collisions"] == 0 and not cols["in_contact"].any()
+        assert result["aggregates"]["rolled"] == 0
+
+
+def test_no_car_enters_the_crossing_on_red(crossroads):
+    """Each approach's stop line lies half the crossing road's width + 3 m before the junction's
+    point (200, 200): the avenue's (14 m wide, crossed by the 8 m street) at x = 193 eastbound and
+    207 westbound, the street's at y = 190 northbound and 210 southbound. Every car's centre that
+    passes one does so while its road has green (amber included: the last seconds of green)."""
+    stage, _, cols = crossroads
+    (cross,) = stage.network.junctions
+    avenue, street = stage.network.road_index("avenue"), stage.network.road_index("street")
+    passed = 0
+    for along, line, sign, road in (("x", 193.0, 1, avenue), ("x", 207.0, -1, avenue),
+                                    ("y", 190.0, 1, street), ("y", 210.0, -1, street)):
+        side = ("y", 200.0, -1) if along == "x" else ("x", 200.0, 1)  # keep right: the approach's half
+        rows, times = crossings(cols, along, line, sign)
+        approaching = sign * (cols[side[0]][rows] - side[1]) * (1 if along == "y" else -1) > 0
+        for t in times[approaching]:
+            assert road in cross.phases[cross.phase(t)], f"a car passed the {along} = {line} line on red at t = {t:.2f} s"
+        passed += approaching.sum()
+    assert passed > 20  # the lights let traffic through (the test sees crossings)
+
+
+def test_a_car_waits_at_red(crossroads):
+    """Cars stand still before the street's northbound stop line while the street has red."""
+    stage, _, cols = crossroads
+    (cross,) = stage.network.junctions
+    street = stage.network.road_index("street")
+    near = (np.abs(cols["x"] - 202.0) < 1.0) & (cols["y"] > 170.0) & (cols["y"] < 190.0)
+    red = np.array([street not in cross.phases[cross.phase(t)] for t in cols["time"]])
+    assert (near & red & (cols["speed"] < 0.2)).sum() > 50  # > 5 car-seconds at 10 Hz
+
+
+def test_left_turners_take_the_left_lane(crossroads):
+    """Route east_north turns left from the avenue: over the 10 m before its turn begins (its path
+    leaves the avenue at the last waypoint before the stop line, x ≈ 190) its cars drive in lane 0,
+    the leftmost of the two eastbound lanes (or stand, waiting to change into it); straight-on cars
+    there use both lanes."""
+    stage, _, cols = crossroads
+    names = [r.name for r in stage.network.routes]
+    last = (cols["x"] > 178.0) & (cols["x"] < 188.0) & (cols["y"] < 200.0) & (cols["y"] > 193.0)
+    turning = last & (cols["route"] == names.index("east_north"))
+    assert turning.sum() > 10
+    assert ((cols["lane"][turning] == 0) | (cols["speed"][turning] < 0.5)).all()
+    assert (cols["lane"][turning] == 0).mean() > 0.8
+    assert set(cols["lane"][last & (cols["route"] == names.index("east"))]) == {0, 1}
+
+
+def test_the_yield_road_waits_for_a_gap(t_junction):
+    """The street ends at the avenue (priority): a street car passes its stop line (y = 190) only
+    when no avenue car is about to reach the junction: each avenue car's time to x = 200 (its
+    distance over its speed) is over half the accepted gap then, or it has passed. Some street cars
+    do wait for a gap (stand at the line)."""
+    stage, _, cols = t_junction
+    rows, times = crossings(cols, "y", 190.0, 1)
+    street_cars = rows[np.abs(cols["x"][rows] - 202.0) < 1.5]
+    assert len(street_cars) >= 3
+    main = np.abs(cols["y"] - 200.0) < 7.0
+    for t in times[np.isin(rows, street_cars)]:
+        at = main & (np.abs(cols["time"] - t) < 0.051)
+        heading = np.sign(np.cos(cols["yaw"][at]))
+        to_go = (200.0 - cols["x"][at]) * heading
+        eta = to_go / np.maximum(cols["speed"][at], 1.0)
+        assert ((eta > 0.5 * GAP_ACCEPT) | (to_go < -5.0)).all(), f"t = {t:.2f} s: a street car cut in"
+    waited = (np.abs(cols["x"] - 202.0) < 1.0) & (cols["y"] > 175.0) & (cols["y"] < 190.0) & (cols["speed"] < 0.2)
+    assert waited.any()
+
+
+def test_a_network_field_that_does_not_fit_is_refused():
+    stage = bs.Stage.load(STAGES / "crossroads.toml")
+    with pytest.raises(ValueError, match=r"stage crossroads: 5000 cars do not fit: its [\d.]+ lane-km that routes "
+                                         r"drive hold at most \d+"):
+        stage.lane_spacing(5000)
+    dense = stage.with_start("spread", density=100.0)
+    with pytest.raises(ValueError, match=r"do not fit at density=100 cars/km/lane"):
+        dense.lane_spacing(1000)
+    route, s = dense.start_plan(50, seed=1)
+    assert len(route) == 50 and set(route) <= set(range(len(stage.network.routes)))
