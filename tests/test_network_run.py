@@ -130,3 +130,16 @@ def test_a_network_field_that_does_not_fit_is_refused():
         dense.lane_spacing(1000)
     route, s = dense.start_plan(50, seed=1)
     assert len(route) == 50 and set(route) <= set(range(len(stage.network.routes)))
+
+
+def test_the_signals_table_is_each_junctions_phase():
+    """JunctionRules.signals (all lights at once, as arrays) against Junction.phase and green."""
+    from bitshox_ti.runs.junctions import JunctionRules
+
+    stage = bs.Stage.load(STAGES / "crossroads.toml")
+    rules = JunctionRules(stage.network, stage.carriageways)
+    (cross,) = stage.network.junctions
+    for t in np.random.default_rng(3).uniform(-50.0, 500.0, 200):
+        green, left = rules.signals(t)
+        assert list(green) == [cross.green(int(k) // 2, t) for k in rules.key]
+        assert 0 < left[0] <= max(cross.durations)

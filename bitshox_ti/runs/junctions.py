@@ -59,12 +59,31 @@ class JunctionRules:
         where = {(int(k), int(j)): e for e, (k, j) in enumerate(zip(self.key, self.junction))}
         self.opposite = np.array([where.get((int(k) ^ 1, int(j)), -1) for k, j in zip(self.key, self.junction)], np.int64)
         self.left_turn = network.turns() > 0  # (routes, legs) bool: the leg ends turning left
+        self._phase_tables(network)
         fastest = [max(min(network.roads[r].speed_limit, UNLIMITED) for r in jn.roads) for jn in network.junctions]
         self.amber = np.maximum(AMBER, np.array(fastest) / (2 * AMBER_DECEL))  # [s] per junction
         priority = np.array([r.priority for r in network.roads])
         top = np.array([max(priority[list(jn.roads)]) for jn in network.junctions] or [0])
         self.road_priority = priority[self.key // 2]
         self.major = self.road_priority >= top[self.junction]  # (J·ways,) never yields at this junction
+
+    def _phase_tables(self, network) -> None:
+        """The lights as arrays: each junction's phase ends [s] into its cycle (inf-padded; a priority
+        junction: one endless phase), cycle and offset, and whether each entry has green in each phase."""
+        most = max([len(jn.durations) for jn in network.junctions] + [1])
+        J = len(network.junctions)
+        self.ends = np.full((J, most), np.inf)
+        self.cycle, self.offset = np.full(J, np.inf), np.zeros(J)
+        for j, jn in enumerate(network.junctions):
+            if jn.control == "lights":
+                self.ends[j, :len(jn.durations)] = np.cumsum(jn.durations)
+                self.cycle[j], self.offset[j] = jn.cycle, jn.offset
+        self.cycle = np.where(np.isfinite(self.cycle), self.cycle, 1.0)  # priority: tau in [0, 1) < inf
+        self.green_in = np.ones((len(self.key), most), bool)
+        for e, (key, j) in enumerate(zip(self.key, self.junction)):
+            jn = network.junctions[j]
+            if jn.control == "lights":
+                self.green_in[e] = [key // 2 in jn.phases[p] if p < len(jn.phases) else False for p in range(most)]
 
     def nearby(self, key: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(next, previous): the index (into this object's arrays; −1: none) of each car's next
@@ -100,19 +119,19 @@ class JunctionRules:
 
     def red(self, t, e, to_line, speed) -> np.ndarray:
         """Whether each car must stop for its light: red, or amber and it can stop (at AMBER_DECEL)."""
-        out = np.zeros(len(e), bool)
-        for junction in np.unique(self.junction[e]):
-            jn = self.network.junctions[junction]
-            if jn.control != "lights":
-                continue
-            phase = jn.phase(t)
-            left = float(np.cumsum(jn.durations)[phase] - (t - jn.offset) % jn.cycle)
-            at = self.junction[e] == junction
-            green = np.isin(self.key[e] // 2, list(jn.phases[phase]))
-            amber = green & (left < self.amber[junction])
-            can_stop = speed**2 / (2 * AMBER_DECEL) <= to_line
-            out |= at & (~green | (amber & can_stop))
-        return out
+        green, left = self.signals(t)
+        amber = green[e] & (left[self.junction[e]] < self.amber[self.junction[e]])
+        can_stop = speed**2 / (2 * AMBER_DECEL) <= to_line
+        return ~green[e] | (amber & can_stop)
+
+    def signals(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(green (entries,) bool: whether each carriageway has green at its junction at time t
+        (always at a priority junction), left (junctions,) [s] until the phase changes)."""
+        tau = np.mod(t - self.offset, self.cycle)
+        phase = (tau[:, None] >= self.ends).sum(axis=1)
+        left = np.take_along_axis(self.ends, np.minimum(phase, self.ends.shape[1] - 1)[:, None], 1)[:, 0] - tau
+        green = self.green_in[np.arange(len(self.key)), phase[self.junction]]
+        return green, left
 
     def arrivals(self, pos, speed, nxt, prv, present) -> np.ndarray:
         """(entries,) [s] for each (carriageway, junction): the soonest a car on it reaches the
