@@ -12,6 +12,9 @@ carriageway) must stop there (its stop line is a standing car ahead for the IDM)
 - priority: its road's priority is below the junction's highest, and a car on a road of that
   priority is in the junction or would reach it within ``GAP_ACCEPT`` seconds (gap acceptance: a
   yield road waits for a gap, e.g. Treiber & Kesting, Traffic Flow Dynamics, 2013, §14.4);
+- merge (a ramp joining a carriageway from its right): a car of the ramp enters when no car in the
+  main road's rightmost lane would reach the merge point within ``MERGE_GAP`` seconds nor is within
+  the junction's reach past it;
 - turning left (keep-right traffic), at lights or not: an oncoming car is in the junction or would
   reach it within ``GAP_ACCEPT`` (a permissive left turn yields to oncoming traffic).
 
@@ -30,6 +33,7 @@ AMBER = 3.0  # [s] the end of each green phase, at least
 AMBER_DECEL = 3.5  # [m/s²] a car that can stop for amber braking this hard stops
 UNLIMITED = 30.0  # [m/s] the speed a road without a limit counts with for the amber
 GAP_ACCEPT = 6.0  # [s] the gap a yielding car needs before the next main-road car arrives (critical gaps: 5–7 s)
+MERGE_GAP = 2.5  # [s] the gap a merging car needs in the main road's rightmost lane
 CREEP_SPEED = 1.0  # [m/s] a car slower than this counts as arriving at this speed (time to junction)
 
 
@@ -93,11 +97,12 @@ class JunctionRules:
         prv = np.where((k > 0) & (self.key[np.maximum(k - 1, 0)] == key), k - 1, -1)
         return nxt, prv
 
-    def stop_gaps(self, t: float, key, pos, speed, present, route, leg) -> np.ndarray:
+    def stop_gaps(self, t: float, key, pos, speed, present, route, leg, slow_lane) -> np.ndarray:
         """(n,) [m] from each car (front bumper not counted) to the stop line where it must stop,
         inf where it may go. key, pos: its carriageway and position; speed [m/s]; present: (n,) the
         cars on the road (those others yield to); route, leg: where on its route it is (a car
-        turning left yields to oncoming traffic)."""
+        turning left yields to oncoming traffic); slow_lane: (n,) whether it is in its carriageway's
+        rightmost lane (the one a merge joins)."""
         n = len(key)
         gaps = np.full(n, np.inf)
         if len(self.key) == 0:
@@ -107,12 +112,18 @@ class JunctionRules:
         e = np.maximum(nxt, 0)
         to_line = np.where(has, self.pos[e] - self.reach[e] - pos, np.inf)
         ahead = has & (to_line > 0)
-        lights = np.array([jn.control == "lights" for jn in self.network.junctions])[self.junction[e]]
+        control = np.array([jn.control for jn in self.network.junctions] or ["priority"])[self.junction[e]]
+        lights, merge = control == "lights", control == "merge"
         arrival = self.arrivals(pos, speed, nxt, prv, present)
         stop = ahead & lights & self.red(t, e, to_line, speed)
         major = np.full(len(self.network.junctions), np.inf)
         np.minimum.at(major, self.junction[self.major], arrival[self.major])
-        stop |= ahead & ~lights & ~self.major[e] & (major[self.junction[e]] < GAP_ACCEPT)
+        stop |= ahead & (control == "priority") & ~self.major[e] & (major[self.junction[e]] < GAP_ACCEPT)
+        if merge.any():  # only the main road's rightmost lane counts, with the shorter gap
+            slow = self.arrivals(pos, speed, nxt, prv, present & slow_lane)
+            into = np.full(len(self.network.junctions), np.inf)
+            np.minimum.at(into, self.junction[self.major], slow[self.major])
+            stop |= ahead & merge & ~self.major[e] & (into[self.junction[e]] < MERGE_GAP)
         turning = ahead & self.left_turn[route, np.minimum(leg, self.left_turn.shape[1] - 1)] & (self.opposite[e] >= 0)
         stop |= turning & (arrival[np.maximum(self.opposite[e], 0)] < GAP_ACCEPT)
         return np.where(stop, to_line, gaps)

@@ -8,7 +8,8 @@ new lane would not have to brake harder than MOBIL's b_safe, and there is room a
 it by the end of its leg waits there (the traffic driver stops it at the leg's end). Elsewhere a
 car changes lane when MOBIL says so (safe, and its own advantage plus politeness × its followers'
 exceeds the threshold, with a bias towards the right lane). The car's lateral offset follows its
-lane at ``LANE_RATE``; on a new road its lane index is kept within the road's lanes.
+lane at ``LANE_RATE``; on a new road it takes the lane on the side it joins from (a right turn or a
+merge from the right: the rightmost lane; a left turn: the leftmost).
 """
 
 from __future__ import annotations
@@ -32,10 +33,17 @@ class LaneChoice:
         self.lane_width = np.array([r.lane_width for r in network.roads])
         self.carriageway = np.array([r.carriageway for r in network.roads])
         self.turn = network.turns()  # (routes, legs): −1 right, 0 straight, +1 left at the leg's end
+        self.side = network.entry_sides()  # (routes, legs): the side each leg's road is joined from
 
     def offset(self, road: np.ndarray, lane: np.ndarray) -> np.ndarray:
         """[m] a lane's centre from its carriageway's centre, + left."""
         return self.carriageway[road] / 2 - (lane + 0.5) * self.lane_width[road]
+
+    def entry_lane(self, route, leg, road, lane) -> np.ndarray:
+        """The lane a car takes on the road of a new leg: the rightmost if it joins from the right,
+        the leftmost from the left (a turn into the near lane, a merge into the slow lane)."""
+        side = self.side[route, np.minimum(leg, self.side.shape[1] - 1)]
+        return np.where(side < 0, self.lanes[road] - 1, np.where(side > 0, 0, np.minimum(lane, self.lanes[road] - 1)))
 
     def lane_of(self, road: np.ndarray, lateral: np.ndarray) -> np.ndarray:
         """The lane a lateral offset lies in, within the road's lanes."""

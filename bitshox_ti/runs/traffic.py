@@ -94,16 +94,22 @@ class TrafficDriver(AutopilotDriver):
         self.time = fleet.time
         if network:  # each car's lane on its carriageway, from where it starts
             progress, lateral = self.tracker.progress, self.tracker.lateral
-            key, _, _, _ = self.carriageways.position(self.car_route, progress)
+            key, _, _, self.leg_now = self.carriageways.position(self.car_route, progress)
             self.lane_index = self.lane_choice.lane_of(key // 2, lateral)
             self.lane_target = lateral.copy()
 
+    LANE_STATE = ("lane_index", "lane_target", "leg_now")  # a network run's lanes, for checkpoints
+
     def state_dict(self) -> dict:
-        return {**super().state_dict(), "xi": self.xi}
+        lanes = {k: getattr(self, k) for k in self.LANE_STATE} if self.lane_choice is not None else {}
+        return {**super().state_dict(), "xi": self.xi, **lanes}
 
     def load_state_dict(self, d: dict) -> None:
         super().load_state_dict(d)
         self.xi = np.array(d.get("xi", np.zeros(self.n)))
+        if self.lane_choice is not None:
+            for k in self.LANE_STATE:
+                setattr(self, k, np.array(d[k]))
 
     def controls(self, t, state):
         self.time = t  # the lights' phase (following)
@@ -122,7 +128,10 @@ class TrafficDriver(AutopilotDriver):
         choice = self.lane_choice
         key, _, _, leg = self.carriageways.position(self.car_route, progress)
         road = key // 2
-        lane = np.minimum(self.lane_index, choice.lanes[road] - 1)
+        entered = leg != self.leg_now  # on a new leg's road since the last control step
+        lane = np.where(entered, choice.entry_lane(self.car_route, leg, road, self.lane_index), self.lane_index)
+        lane = np.minimum(lane, choice.lanes[road] - 1)
+        self.leg_now = leg
         want, self.to_turn = choice.wanted(self.car_route, leg, progress, road, lane)
         fwd = quat.rotate(state.orientation[live], np.array([1.0, 0.0, 0.0]))
         speeds = np.zeros(self.n)
@@ -202,7 +211,8 @@ class TrafficDriver(AutopilotDriver):
         if self.rules is not None:  # a stop line to stop at: a standing car there
             key, pos, _, leg = self.carriageways.position(self.car_route, progress)
             present = self.blocking(state, finished)
-            line = self.rules.stop_gaps(self.time, key, pos, speeds, present, self.car_route, leg)[live]
+            slow_lane = self.lane_index == self.lane_choice.lanes[key // 2] - 1
+            line = self.rules.stop_gaps(self.time, key, pos, speeds, present, self.car_route, leg, slow_lane)[live]
             line = np.minimum(line, np.where(self.wrong_lane[live], self.to_turn[live], np.inf))
             a = np.minimum(a, idm_acceleration(speed, v0, line - 0.5 * self.length[live], speed, p))
         return np.maximum(speed + (a + self.xi[live]) * RESPONSE, 0.0)

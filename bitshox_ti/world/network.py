@@ -30,6 +30,7 @@ MIN_LANE_WIDTH = 2.5  # [m] a car (~1.8 m wide) with room on both sides
 MAX_ROAD_WIDTH = 100.0  # [m]
 MEET_TOLERANCE = 1.0  # [m] beyond half its width, how far a junction's road may pass from its point
 TURN_TRIM = 3.0  # [m] beyond half the crossing road's width, where a path leaves a road before a junction
+TURN_LOOK, TURN_SIDE = 25.0, 2.0  # [m] how far past a stop line and how far aside a route's path turns
 
 ROAD: Schema = {
     "name": (text, REQUIRED),
@@ -48,7 +49,7 @@ JUNCTION: Schema = {
     "name": (text, REQUIRED),
     "at": (pair(), REQUIRED),
     "roads": (as_is, REQUIRED),
-    "control": (choice("priority", "lights"), "priority"),
+    "control": (choice("priority", "lights", "merge"), "priority"),
     "phases": (as_is, []),
     "durations": (as_is, []),
     "offset": (number(), 0.0),
@@ -165,20 +166,38 @@ class Network:
     def road_index(self, name: str) -> int:
         return [r.name for r in self.roads].index(name)
 
+    def entry_sides(self) -> np.ndarray:
+        """(routes, most legs) int: the side each leg's road is joined from: +1 from its left, −1
+        from its right (the previous leg's stop line point, offset from the new carriageway's
+        centre), 0 for a route's first leg. A car joining from the right takes the rightmost lane."""
+        legs = max(len(r.legs) for r in self.routes)
+        out = np.zeros((len(self.routes), legs), np.int64)
+        for i, route in enumerate(self.routes):
+            for k in range(1 if not route.closed else 0, len(route.legs)):
+                r, d, entry, _ = route.legs[k]
+                point = route.path.at(np.array([route.leg_end_s[k - 1]]))[0]
+                road = self.roads[r]
+                _, lateral, _ = road.route.project(point[:, 0], point[:, 1])
+                side = d * (lateral[0] - road.offset(d))
+                out[i, k] = 1 if side > 0 else -1
+        return out
+
     def turns(self) -> np.ndarray:
-        """(routes, most legs) int: how each leg of each route ends: +1 turning left, −1 right, 0 on
-        (the path's heading from 1 m before the leg's stop line to 25 m after it turns by more than
-        0.3 rad, anticlockwise: left)."""
+        """(routes, most legs) int: which way each leg of each route leaves its road: +1 to the left,
+        −1 to the right, 0 on (the path TURN_LOOK metres past the leg's stop line lies more than
+        TURN_SIDE metres left or right of the leg's carriageway centre, or not): a turn, or a ramp
+        that leaves the carriageway on one side, wants that side's lane."""
         legs = max(len(r.legs) for r in self.routes)
         out = np.zeros((len(self.routes), legs), np.int64)
         for i, route in enumerate(self.routes):
             path = route.path
             for k in range(len(route.legs) - (0 if route.closed else 1)):
-                before = path.at(np.array([max(route.leg_end_s[k] - 1.0, 0.0)]))[1][0]
-                after_s = route.leg_end_s[k] + 25.0
-                after = path.at(np.array([after_s % path.length if route.closed else after_s]))[1][0]
-                turn = (after - before + np.pi) % (2 * np.pi) - np.pi
-                out[i, k] = 1 if turn > 0.3 else (-1 if turn < -0.3 else 0)
+                r, d, *_ = route.legs[k]
+                after = route.leg_end_s[k] + TURN_LOOK
+                point = path.at(np.array([after % path.length if route.closed else min(after, path.length)]))[0]
+                _, lateral, _ = self.roads[r].route.project(point[:, 0], point[:, 1])
+                side = d * lateral[0] - d * self.roads[r].offset(d)  # from the carriageway's centre, + left
+                out[i, k] = 1 if side > TURN_SIDE else (-1 if side < -TURN_SIDE else 0)
         return out
 
     @classmethod
