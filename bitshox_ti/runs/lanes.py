@@ -4,7 +4,8 @@ turn, and lane changes by MOBIL (Kesting, Treiber & Helbing 2007; the law in run
 Each car has a lane index on its carriageway (0 the leftmost). Within ``TURN_LANE_DISTANCE`` of the
 end of a leg that turns, it wants the turn's lane (left turns: the leftmost, right turns: the
 rightmost) and changes towards it one lane at a time whenever that is safe: the car behind in the
-new lane would not have to brake harder than MOBIL's b_safe, and there is room ahead; a car not in
+new lane would not have to brake harder than MOBIL's b_safe, nor would the car itself behind the car
+ahead there, and there is room ahead and behind; a car not in
 it by the end of its leg waits there (the traffic driver stops it at the leg's end). Elsewhere a
 car changes lane when MOBIL says so (safe, and its own advantage plus politeness × its followers'
 exceeds the threshold, with a bias towards the right lane). The car's lateral offset follows its
@@ -34,6 +35,10 @@ class LaneChoice:
         self.carriageway = np.array([r.carriageway for r in network.roads])
         self.turn = network.turns()  # (routes, legs): −1 right, 0 straight, +1 left at the leg's end
         self.side = network.entry_sides()  # (routes, legs): the side each leg's road is joined from
+        self.next_key, self.next_entry = _next_carriageways(network)
+        self.leg_end = np.full(self.next_key.shape, np.inf)  # (routes, legs) [m] each leg's stop line
+        for i, route in enumerate(network.routes):
+            self.leg_end[i, :len(route.leg_end_s)] = route.leg_end_s
 
     def offset(self, road: np.ndarray, lane: np.ndarray) -> np.ndarray:
         """[m] a lane's centre from its carriageway's centre, + left."""
@@ -54,14 +59,63 @@ class LaneChoice:
         """(lane, to_end [m]): the lane each car needs (the turn's near a turn, else the one it is
         in) and how far it is from the end of its leg (where it turns)."""
         turn = self.turn[route, np.minimum(leg, self.turn.shape[1] - 1)]
-        to_end = np.full(len(route), np.inf)
-        for r in np.unique(route):
-            on = route == r
-            ends = self.network.routes[r].leg_end_s
-            to_end[on] = ends[np.minimum(leg[on], len(ends) - 1)] - progress[on]
+        to_end = self.leg_end[route, np.minimum(leg, self.leg_end.shape[1] - 1)] - progress
         near = (to_end > 0) & (to_end < TURN_LANE_DISTANCE)
         want = np.where(near & (turn > 0), 0, np.where(near & (turn < 0), self.lanes[road] - 1, lane))
         return np.clip(want, 0, self.lanes[road] - 1), to_end
+
+
+def _next_carriageways(network) -> tuple[np.ndarray, np.ndarray]:
+    """(key, entry) (routes, most legs): the carriageway each leg's route goes on to (−1: none) and
+    the position along it [m] where the route's path joins it (its first path sample there)."""
+    legs = max(len(r.legs) for r in network.routes)
+    key, entry = np.full((len(network.routes), legs), -1, np.int64), np.zeros((len(network.routes), legs))
+    for i, route in enumerate(network.routes):
+        for k in range(len(route.legs)):
+            nxt = k + 1 if k + 1 < len(route.legs) else (0 if route.closed else -1)
+            if nxt < 0 or nxt == k:
+                continue
+            r, d, *_ = route.legs[nxt]
+            first = np.flatnonzero(route.leg_of_sample == nxt)
+            if not len(first):
+                continue
+            along = route.road_s[first[0]]
+            key[i, k] = 2 * r + (d > 0)
+            entry[i, k] = along if d > 0 else network.roads[r].route.length - along
+    return key, entry
+
+
+def look_through(driver, live, progress, lateral, blocking, reach: float):
+    """(ahead, gap) (len(live),) for the cars within ``reach`` [m] of their leg's end: the first car
+    on the carriageway their route goes on to past the point where the route joins it, the gap to
+    it plus their distance to the leg's end: so a car about to turn or merge queues behind the cars
+    that just did. inf where there is none (or the car is not that near)."""
+    choice = driver.lane_choice
+    key, pos, period = driver.queues(progress)
+    _, _, _, leg = driver.carriageways.position(driver.car_route, progress)
+    route = driver.car_route[live]
+    leg_live = np.minimum(leg[live], choice.next_key.shape[1] - 1)
+    remaining = choice.leg_end[route, leg_live] - progress[live]
+    next_key = choice.next_key[route, leg_live]
+    near = (next_key >= 0) & (remaining >= 0) & (remaining < reach)
+    if not near.any():
+        return np.zeros(len(live), int), np.full(len(live), np.inf)
+    key, pos = key.copy(), pos.copy()
+    key[live[near]] = next_key[near]
+    pos[live[near]] = choice.next_entry[route, leg_live][near]  # cars past the entry only, then
+    # the distance to it added: a car still approaching that point on the other road is not ahead
+    road = next_key[near] // 2
+    moved = lateral.copy()
+    moved[live[near]] = choice.offset(road, choice.entry_lane(route[near], np.minimum(leg_live[near] + 1,
+                                                                                     choice.side.shape[1] - 1),
+                                                           road, np.zeros(near.sum(), np.int64)))
+    period = period.copy()
+    cw = driver.carriageways
+    period[live[near]] = np.where(cw.road_closed[road], cw.road_length[road], np.inf)
+    ahead, gap = driver.leaders(live[near], progress, moved, blocking, (key, pos, period))
+    out_ahead, out_gap = np.zeros(len(live), int), np.full(len(live), np.inf)
+    out_ahead[near], out_gap[near] = ahead, gap + remaining[near]
+    return out_ahead, out_gap
 
 
 def changes(driver, live, state, progress, lateral, speed_all, finished, p: IDMParams, v0, mobil: MOBILParams,
@@ -102,7 +156,7 @@ def changes(driver, live, state, progress, lateral, speed_all, finished, p: IDMP
         of_new = np.where(has_of, idm_acceleration(ov, v0, back_gap + gap + driver.length[live], ov
                                                    - speed_all[ahead], p), 0.0)
         room = (new_gap > MIN_ROOM) & (new_back > MIN_ROOM)
-        safe = room & (nf_new >= -mobil.safe_decel)
+        safe = room & (nf_new >= -mobil.safe_decel) & (a_new >= -mobil.safe_decel)  # nor itself brake harder
         bias = np.where(step > 0, mobil.keep_right_bias, -mobil.keep_right_bias)
         mandatory = np.sign(want[live] - lane[live]) == step
         gain = (a_new - a_now) + mobil.politeness * ((nf_new - nf_now) + (of_new - of_now)) + bias

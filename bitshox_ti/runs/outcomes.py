@@ -46,6 +46,9 @@ class Outcomes:
         self.width = self.paths.width[self.car_route]  # [m] the road's (a network route's carriageway's)
         self.start_s = float(stage.start_s(n_cars if field is None else field))
         self.finish_s = finish_s(self.length, self.closed)  # (n,) [m] as Stage.finish_s, per car
+        network = getattr(stage, "is_network", False)
+        self.carriageways = stage.carriageways if network else None
+        self.carriageway_width = np.array([r.carriageway for r in stage.network.roads]) if network else None
         self.laps = laps
         n = n_cars
         self.n = n
@@ -97,6 +100,14 @@ class Outcomes:
         self.lap_times = [list(t) for t in d["lap_times"]]
         self.tracker.load_state_dict(d["tracker"])
 
+    def road_width(self, s: np.ndarray) -> np.ndarray:
+        """(n,) [m] the width of the road each car is on at its route position s: its route's, or on
+        a road network its carriageway's (a route's path is as narrow as its narrowest road)."""
+        if self.carriageways is None:
+            return self.width
+        key, _, _, _ = self.carriageways.position(self.car_route, s)
+        return self.carriageway_width[key // 2]
+
     def contact_events(self, car, other, step, speed) -> None:
         """Count the car-to-car contacts begun in a step call (``fleet.contact_events``: arrays of
         car, other car, physics step, closing speed [m/s], each pair once, fleet indices): one
@@ -114,7 +125,7 @@ class Outcomes:
         (car, text) pairs (the text does not repeat the car)."""
         s, lateral = self.tracker.update(t, state.position[:, 0], state.position[:, 1], still=state.parked)
         speed = np.linalg.norm(state.velocity[:, :2], axis=1)
-        self.off_road = np.abs(lateral) > self.width / 2
+        self.off_road = np.abs(lateral) > self.road_width(s) / 2
         events: list[tuple[int, str]] = []
         if self._t is None:
             self._lap_start[:] = t

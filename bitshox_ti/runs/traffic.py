@@ -34,11 +34,12 @@ from ..base import quat, rng
 from .drivers import DEFAULT_CONTROL_HZ, AutopilotDriver
 from .idm import IDMParams, MOBILParams, equilibrium_speed, idm_acceleration
 from .junctions import JunctionRules
-from .lanes import LANE_RATE, LaneChoice, changes
+from .lanes import LANE_RATE, LaneChoice, changes, look_through
 
 RESPONSE = 0.6  # [s] τ: the speed target is v + a·τ
 STOP_SPEED = 0.05  # [m/s] a speed target below this is a stop: the brake is held
 HOLD_BRAKE = 0.3  # the brake pedal held at a stop (keeps a car still on a slope)
+LOOK_THROUGH = 60.0  # [m] before a leg's end, where a car also follows the cars on the road it goes on to
 SIDE_MARGIN = 1.0  # [m] beyond half their widths, how close sideways two cars on a network are in one lane
 NOISE_STREAM = 2  # rng stream of the driver noise (stream 1: the autopilot's paces)
 
@@ -203,7 +204,12 @@ class TrafficDriver(AutopilotDriver):
         """The IDM's speed target for the ``live`` cars: v + a·τ, a from the car ahead in its lane."""
         speeds = np.zeros(self.n)
         speeds[live] = speed
-        ahead, gap = self.leaders(live, progress, lateral, self.blocking(state, finished))
+        blocking = self.blocking(state, finished)
+        ahead, gap = self.leaders(live, progress, lateral, blocking)
+        if self.lane_choice is not None:  # near a turn or a merge: the cars just past it too
+            through, through_gap = look_through(self, live, progress, lateral, blocking, LOOK_THROUGH)
+            nearer = through_gap < gap
+            ahead, gap = np.where(nearer, through, ahead), np.where(nearer, through_gap, gap)
         closing = np.where(np.isfinite(gap), speed - speeds[ahead], 0.0)
         p = IDMParams(**{k: v[live] for k, v in self.per_car.items()})
         v0 = np.maximum(v_road, 0.1)
