@@ -121,3 +121,62 @@ def test_a_junction_road_may_pass_within_its_half_width_and_the_tolerance():
     near = 4.0 + MEET_TOLERANCE - 0.1  # the street's half width + tolerance, just inside
     net = crossroads(junctions=[dict(LIGHTS, at=[200 + near, 200])])
     assert net.junctions[0].s[0] == pytest.approx(150.0 + near)
+
+
+# --- the bundled network stages ---
+
+BUNDLED_NETWORKS = ["motorway"]
+
+
+@pytest.fixture(scope="module")
+def bundled():
+    import time
+
+    from bitshox_ti.world.stage import Stage
+
+    out = {}
+    for name in BUNDLED_NETWORKS:
+        t0 = time.perf_counter()
+        out[name] = (Stage.load(name), time.perf_counter() - t0)
+    return out
+
+
+@pytest.mark.parametrize("name", BUNDLED_NETWORKS)
+def test_bundled_network_roads_lie_on_the_terrain_graded_and_surfaced(bundled, name):
+    """Every road inside the terrain (20 m from its edge), on its own surface across its width,
+    radii >= 12 m and grades <= 15 % over 10 m along it."""
+    stage, seconds = bundled[name]
+    assert stage.is_network and stage.description and seconds < 30.0
+    t = stage.terrain
+    (x0, x1), (y0, y1) = t.extent
+    for road in stage.network.roads:
+        r = road.route
+        x, y = r.points.T
+        assert min((x - x0).min(), (x1 - x).min(), (y - y0).min(), (y1 - y).min()) >= 20.0
+        normal = np.c_[-np.sin(r.heading), np.cos(r.heading)]
+        for offset in np.linspace(-(r.width / 2 - t.cell), r.width / 2 - t.cell, 5):
+            assert (t.surface_at(*(r.points + offset * normal).T) == r.surface).mean() > 0.95, road.name
+        assert 1.0 / np.abs(r.curvature).max() >= 12.0, road.name
+        h = t.height(x, y)
+        grade = np.abs(np.convolve(np.diff(h) / np.diff(r.s), np.ones(5) / 5, mode="valid")).max()
+        assert grade <= 0.15, (road.name, grade)
+
+
+@pytest.mark.parametrize("name", BUNDLED_NETWORKS)
+def test_a_spread_field_stands_in_its_lanes_apart(bundled, name):
+    """500 cars spread over the network: each on a lane of its carriageway (its offset from its
+    route's path a lane centre, within the jitter), on the road's surface, facing along its path,
+    no two closer than the [spawn] spacing's half."""
+    stage = bundled[name][0]
+    n = 500
+    x, y, yaw = stage.spawn(n, seed=2)
+    route, s = stage.start_plan(n, seed=2)
+    points, heading, _ = stage.paths.at(route, s)
+    assert (np.abs((yaw - heading + np.pi) % (2 * np.pi) - np.pi) < 0.1).all()
+    assert np.hypot(x - points[:, 0], y - points[:, 1]).max() < 10.0
+    d = np.hypot(x[:, None] - x[None, :], y[:, None] - y[None, :]) + np.eye(n) * 1e9
+    assert d.min() >= stage.spawn_spacing / 2
+    roads = np.unique(np.concatenate([r.route.surface for r in stage.network.roads]))
+    assert np.isin(stage.terrain.surface_at(x, y), roads).all()
+    counts = np.bincount(route, minlength=len(stage.network.routes))
+    assert (counts > 0).all()  # every route gets cars

@@ -18,6 +18,7 @@ from bitshox_ti.world.stage import Stage, stages
 
 REPO = Path(__file__).resolve().parent.parent
 BUNDLED = ["gravel_forest", "proving_ground", "ring_road", "rock_garden", "snow_pass", "tarmac_circuit"]
+NETWORKS = ["motorway"]  # road networks: tests/test_network.py
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +68,7 @@ def test_project_with_hint_matches_the_full_search(loaded, name):
 
 
 def test_bundled_stages_are_listed():
-    assert stages() == BUNDLED
+    assert stages() == sorted(BUNDLED + NETWORKS)
 
 
 @pytest.mark.parametrize("name", BUNDLED)

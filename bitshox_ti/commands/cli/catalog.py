@@ -25,6 +25,11 @@ def cmd_stages(args) -> int:
 
     for name in stages():
         st = Stage.load(name)
+        if st.is_network:
+            net = st.network
+            size = f"{net.lane_km:5.0f} lane-km, {len(net.roads)} roads, {len(net.junctions)} junctions"
+            print(f"{name:16s} network {size}  {st.description}")
+            continue
         kind = "closed" if st.route.closed else "open"
         print(f"{name:16s} {st.route.length / 1000:5.2f} km {kind:6s}  {st.description}")
     return 0
