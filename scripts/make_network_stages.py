@@ -95,12 +95,112 @@ spacing = 9.0
     return head + table("roads", roads) + table("junctions", junctions) + table("routes", routes)
 
 
+def hill_town(side: float = 8000.0, block: float = 125.0, margin: float = 300.0, loops: int = 600) -> str:
+    """A town on a hillside: a square grid of two-way streets ``block`` metres apart over ``side``
+    metres (east–west streets have priority over north–south ones, which yield at every crossing),
+    two four-lane arterials crossing at the centre (lights where they cross each other and every
+    street), and a four-lane outer ring road that every street and arterial ends at (they yield
+    to it). Routes: ``loops`` closed rectangles around blocks of the grid (drawn from a seeded
+    generator; clockwise ones turn right, anticlockwise ones left) and the ring both ways."""
+    rng = np.random.default_rng(19)
+    n = int(round(side / block)) + 1
+    lines = margin + np.arange(n) * block  # grid line coordinates [m]
+    mid = n // 2
+    size = side + 2 * margin
+    ring_at = margin - 60.0  # the ring road 60 m outside the outermost streets
+    lo, hi = ring_at, margin + side + 60.0
+    roads, names = [], {}
+
+    def line_road(kind, k):
+        arterial = k == mid
+        name = ("arterial_" if arterial else "street_") + ("ew" if kind == "ew" else "ns") + f"_{k}"
+        c = float(lines[k])
+        pts = ([[lo, c], [float(lines[mid]), c], [hi, c]] if kind == "ew" else [[c, lo], [c, float(lines[mid])], [c, hi]])
+        roads.append({"name": name, "waypoints": pts, "road_width": 14.0 if arterial else 8.0,
+                      "lanes": 2 if arterial else 1, "speed_limit": 16.7 if arterial else 13.9,
+                      "priority": 2 if arterial else (1 if kind == "ew" else 0)})
+        names[(kind, k)] = name
+
+    for k in range(n):
+        line_road("ew", k)
+        line_road("ns", k)
+    ring = [[lo, lo], [hi, lo], [hi, hi], [lo, hi]]
+    ring = [[float(x), float(y)] for x, y in _rounded_square(ring, 40.0)]
+    roads.append({"name": "ring", "waypoints": ring, "road_width": 14.0, "lanes": 2, "speed_limit": 22.2,
+                  "priority": 3, "closed": True})
+    junctions = []
+    for i in range(n):
+        for j in range(n):
+            ew, ns = names[("ew", i)], names[("ns", j)]
+            row = {"name": f"x_{i}_{j}", "at": [float(lines[j]), float(lines[i])], "roads": [ew, ns]}
+            if i == mid or j == mid:  # an arterial: lights, the arterial's phase longer
+                first, second = (ew, ns) if i == mid else (ns, ew)
+                row.update(control="lights", phases=[[first], [second]], durations=[30.0, 20.0],
+                           offset=float((7 * i + 11 * j) % 50))
+            junctions.append(row)
+    for k in range(n):  # every line ends at the ring at both ends
+        c = float(lines[k])
+        for kind, at in (("ew", [lo, c]), ("ew", [hi, c]), ("ns", [c, lo]), ("ns", [c, hi])):
+            junctions.append({"name": f"ring_{kind}_{k}_{'a' if at[0] == lo or at[1] == lo else 'b'}",
+                              "at": at, "roads": ["ring", names[(kind, k)]]})
+    routes = [{"name": "ring", "roads": ["ring"], "closed": True, "weight": 20.0},
+              {"name": "ring_back", "roads": ["-ring"], "closed": True, "weight": 20.0}]
+    for m in range(loops):
+        i0, j0 = rng.integers(0, n - 1, 2)
+        i1 = min(n - 1, i0 + rng.integers(1, 8))
+        j1 = min(n - 1, j0 + rng.integers(1, 8))
+        s, w, no, e = names[("ew", i0)], names[("ns", j0)], names[("ew", i1)], names[("ns", j1)]
+        if rng.random() < 0.5:  # clockwise (seen from above): east along the north side, right turns
+            legs = [no, f"-{e}", f"-{s}", w]
+        else:  # anticlockwise: east along the south side, left turns
+            legs = [s, e, f"-{no}", f"-{w}"]
+        routes.append({"name": f"loop_{m}", "roads": legs, "closed": True})
+    head = f'''# Bit Shox stage: a hillside town (issue #19), written by scripts/make_network_stages.py.
+name = "hill_town"
+description = """A town on a hillside: a {n} × {n} grid of two-way streets {block:g} m apart over \\
+{side / 1000:g} km, east–west streets with priority, two four-lane arterials crossing at the centre with \\
+lights at every crossing, and a four-lane 80 km/h ring road round it all; about 2,000 lane-km, room \\
+for 100,000 cars at 50 cars/km/lane. Cars start spread on loops round the blocks and the ring."""
+
+[terrain]
+kind = "procedural"
+size = [{size:.1f}, {size:.1f}]
+cell = 3.0
+surface = "grass"
+seed = 5
+slope = [0.02, 0.035]
+hill_amplitude = 12.0
+hill_wavelength = 1500.0
+bump_amplitude = 0.05
+
+[spawn]
+layout = "spread"
+spacing = 9.0
+'''
+    return head + table("roads", roads) + table("junctions", junctions) + table("routes", routes)
+
+
+def _rounded_square(corners, radius, step=100.0):
+    """A closed polygon's corners each replaced by two points ``radius`` along its sides (the
+    spline rounds them off), and points every ``step`` metres between (so the sides stay straight)."""
+    out = []
+    k = len(corners)
+    for i in range(k):
+        p, b = np.array(corners[i], float), np.array(corners[(i + 1) % k], float)
+        a = np.array(corners[i - 1], float)
+        out.append(p + radius * (a - p) / np.linalg.norm(a - p))
+        start, end = p + radius * (b - p) / np.linalg.norm(b - p), b + radius * (p - b) / np.linalg.norm(p - b)
+        pieces = max(1, int(np.linalg.norm(end - start) // step))
+        out.extend(start + (end - start) * t for t in np.arange(pieces) / pieces)
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", default=str(Path(__file__).resolve().parent.parent / "stages"))
     args = p.parse_args()
     out = Path(args.out)
-    for name, make in (("motorway", motorway),):
+    for name, make in (("motorway", motorway), ("hill_town", hill_town)):
         (out / f"{name}.toml").write_text(make(), encoding="utf-8")
         print(f"wrote {out / f'{name}.toml'}")
 

@@ -133,13 +133,16 @@ def test_a_network_field_that_does_not_fit_is_refused():
 
 
 def test_the_signals_table_is_each_junctions_phase():
-    """JunctionRules.signals (all lights at once, as arrays) against Junction.phase and green."""
-    from bitshox_ti.runs.junctions import JunctionRules
+    """JunctionRules.signals (all lights at once, as arrays) against Junction.phase and green, with
+    the first ALL_RED seconds of every phase red for every road."""
+    from bitshox_ti.runs.junctions import ALL_RED, JunctionRules
 
     stage = bs.Stage.load(STAGES / "crossroads.toml")
     rules = JunctionRules(stage.network, stage.carriageways)
     (cross,) = stage.network.junctions
-    for t in np.random.default_rng(3).uniform(-50.0, 500.0, 200):
+    starts = np.r_[0.0, np.cumsum(cross.durations)]
+    for t in np.random.default_rng(3).uniform(-50.0, 500.0, 400):
         green, left = rules.signals(t)
-        assert list(green) == [cross.green(int(k) // 2, t) for k in rules.key]
+        into = (t - cross.offset) % cross.cycle - starts[cross.phase(t)]
+        assert list(green) == [cross.green(int(k) // 2, t) and into >= ALL_RED for k in rules.key]
         assert 0 < left[0] <= max(cross.durations)

@@ -18,7 +18,7 @@ from bitshox_ti.world.stage import Stage, stages
 
 REPO = Path(__file__).resolve().parent.parent
 BUNDLED = ["gravel_forest", "proving_ground", "ring_road", "rock_garden", "snow_pass", "tarmac_circuit"]
-NETWORKS = ["motorway"]  # road networks: tests/test_network.py
+NETWORKS = ["hill_town", "motorway"]  # road networks: tests/test_network.py
 
 
 @pytest.fixture(scope="module")

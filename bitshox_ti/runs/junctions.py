@@ -8,7 +8,8 @@ carriageway) must stop there (its stop line is a standing car ahead for the IDM)
   ``AMBER_DECEL`` (the last seconds of each phase are amber for the roads it gives green: at least
   ``AMBER``, and v/(2·AMBER_DECEL) for the fastest speed limit v of the junction's roads, so a car
   that cannot stop when amber shows, d < v²/(2·AMBER_DECEL), is over the line within
-  d/v < v/(2·AMBER_DECEL) seconds, before red: no car enters on red);
+  d/v < v/(2·AMBER_DECEL) seconds, before red: no car enters on red); the first ``ALL_RED``
+  seconds of every phase are red for every road, so the junction clears before the next green;
 - priority: its road's priority is below the junction's highest, and a car on a road of that
   priority is in the junction or would reach it within ``GAP_ACCEPT`` seconds (gap acceptance: a
   yield road waits for a gap, e.g. Treiber & Kesting, Traffic Flow Dynamics, 2013, §14.4);
@@ -30,6 +31,7 @@ import numpy as np
 from ..world.network import TURN_TRIM
 
 AMBER = 3.0  # [s] the end of each green phase, at least
+ALL_RED = 2.0  # [s] the start of each phase, red for every road: the junction clears of the last phase's cars
 AMBER_DECEL = 3.5  # [m/s²] a car that can stop for amber braking this hard stops
 UNLIMITED = 30.0  # [m/s] the speed a road without a limit counts with for the amber
 GAP_ACCEPT = 6.0  # [s] the gap a yielding car needs before the next main-road car arrives (critical gaps: 5–7 s)
@@ -82,7 +84,8 @@ class JunctionRules:
             if jn.control == "lights":
                 self.ends[j, :len(jn.durations)] = np.cumsum(jn.durations)
                 self.cycle[j], self.offset[j] = jn.cycle, jn.offset
-        self.cycle = np.where(np.isfinite(self.cycle), self.cycle, 1.0)  # priority: tau in [0, 1) < inf
+        self.lights = np.isfinite(self.cycle)
+        self.cycle = np.where(self.lights, self.cycle, 1.0)  # priority: tau in [0, 1) < inf
         self.green_in = np.ones((len(self.key), most), bool)
         for e, (key, j) in enumerate(zip(self.key, self.junction)):
             jn = network.junctions[j]
@@ -140,9 +143,11 @@ class JunctionRules:
         (always at a priority junction), left (junctions,) [s] until the phase changes)."""
         tau = np.mod(t - self.offset, self.cycle)
         phase = (tau[:, None] >= self.ends).sum(axis=1)
-        left = np.take_along_axis(self.ends, np.minimum(phase, self.ends.shape[1] - 1)[:, None], 1)[:, 0] - tau
-        green = self.green_in[np.arange(len(self.key)), phase[self.junction]]
-        return green, left
+        end = np.take_along_axis(self.ends, np.minimum(phase, self.ends.shape[1] - 1)[:, None], 1)[:, 0]
+        start = np.where(phase > 0, np.take_along_axis(self.ends, np.maximum(phase - 1, 0)[:, None], 1)[:, 0], 0.0)
+        cleared = (tau - start >= ALL_RED) | ~self.lights  # the junction clears before a phase's green
+        green = self.green_in[np.arange(len(self.key)), phase[self.junction]] & cleared[self.junction]
+        return green, end - tau
 
     def arrivals(self, pos, speed, nxt, prv, present) -> np.ndarray:
         """(entries,) [s] for each (carriageway, junction): the soonest a car on it reaches the

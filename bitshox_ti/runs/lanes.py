@@ -35,7 +35,7 @@ class LaneChoice:
         self.carriageway = np.array([r.carriageway for r in network.roads])
         self.turn = network.turns()  # (routes, legs): −1 right, 0 straight, +1 left at the leg's end
         self.side = network.entry_sides()  # (routes, legs): the side each leg's road is joined from
-        self.next_key, self.next_entry = _next_carriageways(network)
+        self.next_key, self.next_entry, self.corner = _next_carriageways(network)
         self.leg_end = np.full(self.next_key.shape, np.inf)  # (routes, legs) [m] each leg's stop line
         for i, route in enumerate(network.routes):
             self.leg_end[i, :len(route.leg_end_s)] = route.leg_end_s
@@ -65,11 +65,13 @@ class LaneChoice:
         return np.clip(want, 0, self.lanes[road] - 1), to_end
 
 
-def _next_carriageways(network) -> tuple[np.ndarray, np.ndarray]:
-    """(key, entry) (routes, most legs): the carriageway each leg's route goes on to (−1: none) and
-    the position along it [m] where the route's path joins it (its first path sample there)."""
+def _next_carriageways(network) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(key, entry, corner) (routes, most legs): the carriageway each leg's route goes on to (−1:
+    none), the position along it [m] where the route's path joins it (its first path sample there)
+    and the length of path [m] from the leg's stop line to that point (the corner)."""
     legs = max(len(r.legs) for r in network.routes)
     key, entry = np.full((len(network.routes), legs), -1, np.int64), np.zeros((len(network.routes), legs))
+    corner = np.zeros((len(network.routes), legs))
     for i, route in enumerate(network.routes):
         for k in range(len(route.legs)):
             nxt = k + 1 if k + 1 < len(route.legs) else (0 if route.closed else -1)
@@ -82,14 +84,15 @@ def _next_carriageways(network) -> tuple[np.ndarray, np.ndarray]:
             along = route.road_s[first[0]]
             key[i, k] = 2 * r + (d > 0)
             entry[i, k] = along if d > 0 else network.roads[r].route.length - along
-    return key, entry
+            corner[i, k] = (route.path.s[first[0]] - route.leg_end_s[k]) % route.path.length
+    return key, entry, corner
 
 
 def look_through(driver, live, progress, lateral, blocking, reach: float):
     """(ahead, gap) (len(live),) for the cars within ``reach`` [m] of their leg's end: the first car
-    on the carriageway their route goes on to past the point where the route joins it, the gap to
-    it plus their distance to the leg's end: so a car about to turn or merge queues behind the cars
-    that just did. inf where there is none (or the car is not that near)."""
+    on the carriageway their route goes on to, in the corner onto it or past it, and the gap to it
+    (its distance from the corner's start plus theirs to the leg's end): so a car about to turn or
+    merge queues behind the cars that just did. inf where there is none (or the car is not that near)."""
     choice = driver.lane_choice
     key, pos, period = driver.queues(progress)
     _, _, _, leg = driver.carriageways.position(driver.car_route, progress)
@@ -102,8 +105,9 @@ def look_through(driver, live, progress, lateral, blocking, reach: float):
         return np.zeros(len(live), int), np.full(len(live), np.inf)
     key, pos = key.copy(), pos.copy()
     key[live[near]] = next_key[near]
-    pos[live[near]] = choice.next_entry[route, leg_live][near]  # cars past the entry only, then
-    # the distance to it added: a car still approaching that point on the other road is not ahead
+    # From where the corner begins on the next carriageway (its entry less the corner's length):
+    # the cars in the corner or past it are ahead, a car still approaching on that road is not.
+    pos[live[near]] = (choice.next_entry - choice.corner)[route, leg_live][near]
     road = next_key[near] // 2
     moved = lateral.copy()
     moved[live[near]] = choice.offset(road, choice.entry_lane(route[near], np.minimum(leg_live[near] + 1,

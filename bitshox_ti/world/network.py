@@ -401,6 +401,9 @@ def _compile(name, legs, ends, closed, weight, roads, joins) -> NetworkRoute:
         road_pos.append(s)
     pts, leg_of, pos = np.vstack(points), np.concatenate(leg_id), np.concatenate(road_pos)
     keep = np.r_[True, np.hypot(*np.diff(pts, axis=0).T) >= 1.0]
+    if closed:  # nor the last one on the first (the path closes itself)
+        keep &= np.hypot(*(pts - pts[0]).T) >= 1.0
+        keep[0] = True
     pts, leg_of, pos = pts[keep], leg_of[keep], pos[keep]
     width = min(roads[r].carriageway for r, *_ in legs)
     path = Route.from_waypoints(pts, width=width, closed=closed, surface=int(roads[legs[0][0]].route.surface[0]))

@@ -93,7 +93,8 @@ def slots(network: Network, spacing: float, seed: int) -> Slots:
                 path = network.routes[ri]
                 samples = path.leg_of_sample == leg
                 along = path.road_s[samples] if d > 0 else length - path.road_s[samples]
-                s[on] = np.interp(u[on], along, path.path.s[samples])
+                order = np.argsort(along, kind="stable")  # a closed route's first leg has its corner at the end
+                s[on] = np.interp(u[on], along[order], path.path.s[samples][order])
         lateral = road.carriageway / 2 - (lane + 0.5) * road.lane_width
         route = np.array([covers[c][0] for c in pick], np.int64).reshape(-1)
         parts.append((u, r, d, lane, route, s, lateral, np.full(len(u), road.lane_width)))
