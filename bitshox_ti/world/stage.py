@@ -41,6 +41,13 @@ origin)::
     spacing = 9.0                 # optional [m]: between grid rows / queued cars
     lanes = 2                     # optional, grid and spread only; each lane >= 2.5 m wide
 
+A road network replaces ``[route]`` by ``[[roads]]``, ``[[junctions]]`` and ``[[routes]]`` (their keys:
+``bitshox_ti.world.network``'s ROAD, JUNCTION and ROUTE schemas, documented in docs/stages.md);
+``[spawn]`` is then optional (layout "spread" only, its spacing). ``Stage.route`` is the first
+route's path; ``Stage.network``, ``Stage.paths`` and ``Stage.carriageways`` hold them all (a one-road
+stage is a network of one road). Every road is checked against the edge and the building limits and
+graded, higher priority first; a spread start fills slots along the lanes (world/placement.py).
+
 Route: the waypoints are joined by a centripetal Catmull-Rom spline (through every waypoint, no
 cusps or self-intersections within a segment; open ends extended by mirrored waypoints) and
 resampled every ~2 m. ``s`` is the arc length along the polyline of those samples from the first
