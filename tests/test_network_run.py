@@ -132,17 +132,25 @@ def test_a_network_field_that_does_not_fit_is_refused():
     assert len(route) == 50 and set(route) <= set(range(len(stage.network.routes)))
 
 
-def test_the_signals_table_is_each_junctions_phase():
-    """JunctionRules.signals (all lights at once, as arrays) against Junction.phase and green, with
-    the first ALL_RED seconds of every phase red for every road."""
-    from bitshox_ti.runs.junctions import ALL_RED, JunctionRules
+def test_the_lights_table_is_each_junctions_phase():
+    """world/lights.py (every light at once, as arrays) against Junction.phase and green: the first
+    ALL_RED seconds of every phase red for every road, the last amber ones yellow for its green roads."""
+    from bitshox_ti.world.lights import ALL_RED, GREEN, RED, YELLOW, Lights
 
     stage = bs.Stage.load(STAGES / "crossroads.toml")
-    rules = JunctionRules(stage.network, stage.carriageways)
+    lights = Lights(stage.network)
     (cross,) = stage.network.junctions
     starts = np.r_[0.0, np.cumsum(cross.durations)]
+    amber = lights.amber[0]
+    assert amber == pytest.approx(max(3.0, 13.9 / 7.0))
+    seen = set()
     for t in np.random.default_rng(3).uniform(-50.0, 500.0, 400):
-        green, left = rules.signals(t)
+        state = lights.state(t)[0]
         into = (t - cross.offset) % cross.cycle - starts[cross.phase(t)]
-        assert list(green) == [cross.green(int(k) // 2, t) and into >= ALL_RED for k in rules.key]
-        assert 0 < left[0] <= max(cross.durations)
+        left = cross.durations[cross.phase(t)] - into
+        for k, road in enumerate(cross.roads):
+            green = cross.green(road, t) and into >= ALL_RED
+            want = (YELLOW if left < amber else GREEN) if green else RED
+            assert state[k] == want
+            seen.add(want)
+    assert seen == {GREEN, YELLOW, RED}

@@ -5,11 +5,8 @@ Every junction a carriageway passes has a stop line, half the widest crossing ro
 carriageway) must stop there (its stop line is a standing car ahead for the IDM) when
 
 - lights: its road's signal is red, or amber and the car can still stop braking at
-  ``AMBER_DECEL`` (the last seconds of each phase are amber for the roads it gives green: at least
-  ``AMBER``, and v/(2·AMBER_DECEL) for the fastest speed limit v of the junction's roads, so a car
-  that cannot stop when amber shows, d < v²/(2·AMBER_DECEL), is over the line within
-  d/v < v/(2·AMBER_DECEL) seconds, before red: no car enters on red); the first ``ALL_RED``
-  seconds of every phase are red for every road, so the junction clears before the next green;
+  ``AMBER_DECEL`` (the signals' timing, amber and all-red, is in ``bitshox_ti.world.lights``: a car
+  that cannot stop when amber shows is over the line before red, so no car enters on red);
 - priority: its road's priority is below the junction's highest, and a car on a road of that
   priority is in the junction or would reach it within ``GAP_ACCEPT`` seconds (gap acceptance: a
   yield road waits for a gap, e.g. Treiber & Kesting, Traffic Flow Dynamics, 2013, §14.4);
@@ -28,12 +25,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..world.lights import AMBER_DECEL, RED, YELLOW, Lights
 from ..world.network import TURN_TRIM
 
-AMBER = 3.0  # [s] the end of each green phase, at least
-ALL_RED = 2.0  # [s] the start of each phase, red for every road: the junction clears of the last phase's cars
-AMBER_DECEL = 3.5  # [m/s²] a car that can stop for amber braking this hard stops
-UNLIMITED = 30.0  # [m/s] the speed a road without a limit counts with for the amber
 GAP_ACCEPT = 6.0  # [s] the gap a yielding car needs before the next main-road car arrives (critical gaps: 5–7 s)
 MERGE_GAP = 2.5  # [s] the gap a merging car needs in the main road's rightmost lane
 CREEP_SPEED = 1.0  # [m/s] a car slower than this counts as arriving at this speed (time to junction)
@@ -65,32 +59,12 @@ class JunctionRules:
         where = {(int(k), int(j)): e for e, (k, j) in enumerate(zip(self.key, self.junction))}
         self.opposite = np.array([where.get((int(k) ^ 1, int(j)), -1) for k, j in zip(self.key, self.junction)], np.int64)
         self.left_turn = network.turns() > 0  # (routes, legs) bool: the leg ends turning left
-        self._phase_tables(network)
-        fastest = [max(min(network.roads[r].speed_limit, UNLIMITED) for r in jn.roads) for jn in network.junctions]
-        self.amber = np.maximum(AMBER, np.array(fastest) / (2 * AMBER_DECEL))  # [s] per junction
+        self.lights = Lights(network)
+        self.slot = np.array([self.lights.slot(j, k // 2) for k, j in zip(self.key, self.junction)], np.int64)
         priority = np.array([r.priority for r in network.roads])
         top = np.array([max(priority[list(jn.roads)]) for jn in network.junctions] or [0])
         self.road_priority = priority[self.key // 2]
         self.major = self.road_priority >= top[self.junction]  # (J·ways,) never yields at this junction
-
-    def _phase_tables(self, network) -> None:
-        """The lights as arrays: each junction's phase ends [s] into its cycle (inf-padded; a priority
-        junction: one endless phase), cycle and offset, and whether each entry has green in each phase."""
-        most = max([len(jn.durations) for jn in network.junctions] + [1])
-        J = len(network.junctions)
-        self.ends = np.full((J, most), np.inf)
-        self.cycle, self.offset = np.full(J, np.inf), np.zeros(J)
-        for j, jn in enumerate(network.junctions):
-            if jn.control == "lights":
-                self.ends[j, :len(jn.durations)] = np.cumsum(jn.durations)
-                self.cycle[j], self.offset[j] = jn.cycle, jn.offset
-        self.lights = np.isfinite(self.cycle)
-        self.cycle = np.where(self.lights, self.cycle, 1.0)  # priority: tau in [0, 1) < inf
-        self.green_in = np.ones((len(self.key), most), bool)
-        for e, (key, j) in enumerate(zip(self.key, self.junction)):
-            jn = network.junctions[j]
-            if jn.control == "lights":
-                self.green_in[e] = [key // 2 in jn.phases[p] if p < len(jn.phases) else False for p in range(most)]
 
     def nearby(self, key: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(next, previous): the index (into this object's arrays; −1: none) of each car's next
@@ -133,21 +107,9 @@ class JunctionRules:
 
     def red(self, t, e, to_line, speed) -> np.ndarray:
         """Whether each car must stop for its light: red, or amber and it can stop (at AMBER_DECEL)."""
-        green, left = self.signals(t)
-        amber = green[e] & (left[self.junction[e]] < self.amber[self.junction[e]])
+        state = self.lights.state(t)[self.junction[e], self.slot[e]]
         can_stop = speed**2 / (2 * AMBER_DECEL) <= to_line
-        return ~green[e] | (amber & can_stop)
-
-    def signals(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """(green (entries,) bool: whether each carriageway has green at its junction at time t
-        (always at a priority junction), left (junctions,) [s] until the phase changes)."""
-        tau = np.mod(t - self.offset, self.cycle)
-        phase = (tau[:, None] >= self.ends).sum(axis=1)
-        end = np.take_along_axis(self.ends, np.minimum(phase, self.ends.shape[1] - 1)[:, None], 1)[:, 0]
-        start = np.where(phase > 0, np.take_along_axis(self.ends, np.maximum(phase - 1, 0)[:, None], 1)[:, 0], 0.0)
-        cleared = (tau - start >= ALL_RED) | ~self.lights  # the junction clears before a phase's green
-        green = self.green_in[np.arange(len(self.key)), phase[self.junction]] & cleared[self.junction]
-        return green, end - tau
+        return (state == RED) | ((state == YELLOW) & can_stop)
 
     def arrivals(self, pos, speed, nxt, prv, present) -> np.ndarray:
         """(entries,) [s] for each (carriageway, junction): the soonest a car on it reaches the
