@@ -154,3 +154,34 @@ def test_the_lights_table_is_each_junctions_phase():
             assert state[k] == want
             seen.add(want)
     assert seen == {GREEN, YELLOW, RED}
+
+
+def test_a_network_recording_has_its_roads_and_lights(tmp_path):
+    """The recording of a network run: every road's strip and the junctions (static), and the
+    crossroads' lights logged each time they change, in the colours of their states then."""
+    import rerun.chunk as rc
+
+    from bitshox_ti.outputs.network_scene import LIGHT_COLORS
+    from bitshox_ti.world.lights import Lights
+
+    stage = bs.Stage.load(STAGES / "crossroads.toml")
+    path = tmp_path / "r.rrd"
+    run(stage, [bs.CarSpec.preset("family")] * 6, seconds=45.0, driver=TrafficDriver(), record=path, record_hz=10.0,
+        stop_when_finished=False)
+    chunks = {}
+    for chunk in rc.RrdReader(path).store().stream():
+        chunks.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+    roads = chunks["/world/stage/roads"][0]
+    assert roads.column("LineStrips3D:labels").to_pylist()[0] == ["avenue", "street"]
+    assert "/world/stage/junctions" in chunks
+    times, colors = [], []
+    for b in chunks["/world/lights/cross"]:
+        times += [t.total_seconds() for t in b.column("sim_time").to_pylist()]
+        colors += b.column("Points3D:colors").to_pylist()
+    lights = Lights(stage.network)
+    changes = [t for t in np.arange(0.0, 45.0, 0.1).round(1) if t == 0 or (lights.state(t) != lights.state(t - 0.1)).any()]
+    assert len(times) == len(changes) and np.allclose(sorted(times), changes, atol=0.11)
+    for t, c in zip(times, colors):
+        state = lights.state(t)[0]
+        want = [int.from_bytes(bytes([*LIGHT_COLORS[s], 255]), "big") for s in np.repeat(state, 2)]  # RGBA
+        assert list(c) == want

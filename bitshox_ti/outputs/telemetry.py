@@ -133,6 +133,7 @@ from ..state import FleetView
 from .blueprint import default_blueprint
 from .columns import FORCE_SCALE, SCENE_BYTES_PER_CAR, FleetFrames, FleetSeries, TrackedFrames, ns
 from .names import CONTACT_SERIES, SERIES, SIM_SERIES
+from .network_scene import LightMarkers, log_network
 from .scene import (
     MAX_MESH_VERTICES,
     ROUTE_LIFT,
@@ -188,8 +189,10 @@ class Recording:
         half, box_center = body_boxes(fleet.specs)
         self._set_buffers(fleet, box_center)
         terrain = stage.terrain if stage is not None else fleet.terrain
-        # The route before the file is made, so that a bad route leaves none.
-        route = None if stage is None else _route(stage, terrain, field_n)
+        network = stage.network if getattr(stage, "is_network", False) else None
+        # The route before the file is made, so that a bad route leaves none (a network: its roads).
+        route = None if stage is None or network is not None else _route(stage, terrain, field_n)
+        self._lights = None if network is None else LightMarkers(network, terrain)
         self._open(application_id, recording_id)
         self._log_scene(fleet, terrain, route, half, box_center)
 
@@ -261,6 +264,8 @@ class Recording:
         log_world(log, terrain, self.classes, self._class_specs)
         if route is not None:
             log_stage(log, str(self.stage.name), route)
+        if self._lights is not None:
+            log_network(log, self.stage.network, terrain)
         log_fleet(log, f"world/fleet{self._part}", fleet.specs, self.class_ids, half)
         sim = fleet.view.sim
         for i in self.track:
@@ -309,6 +314,9 @@ class Recording:
         self._time = float(fleet.time)
         self._step = int(fleet.steps if step is None else step)
         self._steps_are_physics &= self._step == fleet.steps
+        if self._lights is not None:  # the lights that changed, at this frame's time
+            self._set_time()
+            self._lights.update(self.stream.log, self._time)
         # Per frame only float32 copies of the fields recorded (the named views of the fleet's
         # buffers); everything derived from them is computed per batch, vectorised over the frames.
         self._scene_buf.add(self._time, self._step, view)
