@@ -506,3 +506,28 @@ def test_tracked_sim_cars_record_engine_gear_clutch_handbrake_and_each_tires_sli
     origins = set(_blueprint_values(path, "ViewBlueprint:space_origin"))
     assert {f"telemetry/car_{i}/{name}" for i in (1, 3) for name in ("engine_rpm", "gear", "slip_ratio")} <= origins
     assert "telemetry/car_0/engine_rpm" not in origins
+
+
+def test_a_large_fleet_is_recorded_as_points_at_a_lower_rate(tmp_path, monkeypatch):
+    """Beyond POINTS_ABOVE cars (here lowered to 2) the fleet is ``world/fleet/points``: the box
+    centres the boxes would have, at most POINTS_HZ frames per simulated second; no boxes, no
+    wheels; the tracked car keeps every frame."""
+    monkeypatch.setattr(telemetry, "POINTS_ABOVE", 2)
+    fleet = _fleet()
+    path = tmp_path / "points.rrd"
+    frames = 0
+    with Recording(path, fleet, track=[0]) as rec:
+        for _ in range(30):  # 30 frames 0.05 s apart: 1.5 s simulated
+            fleet.set_controls(throttle=0.4)
+            fleet.step(10)
+            rec.log(fleet)
+            frames += 1
+    chunks = _chunks(path)
+    assert ("/world/fleet/bodies", False) not in chunks and ("/world/fleet/wheels", False) not in chunks
+    points = _table(chunks, "/world/fleet/points")
+    times = _times(points)
+    assert len(times) == 3 and np.allclose(np.diff(times), 1.0 / telemetry.POINTS_HZ)  # 0.05, 0.55, 1.05 s
+    last = np.array(_column(points, "positions")[-1])
+    assert last.shape == (3, 3) and np.allclose(last[:, 2], fleet.view.position[:, 2], atol=1.0)
+    assert len(_static(chunks, "/world/fleet/points", "radii")) == 3
+    assert len(_times(_table(chunks, "/world/tracked/car_0"))) == frames

@@ -61,10 +61,11 @@ class FleetFrames(ColumnBuffer):
     quaternions) and ``<path>/wheels``. ``box_center``: (N, 3) [m] each car's box centre in its car
     frame (``scene.body_boxes``)."""
 
-    def __init__(self, path: str, box_center: np.ndarray) -> None:
+    def __init__(self, path: str, box_center: np.ndarray, points: bool = False) -> None:
         super().__init__()
         self.path = path
         self.box_center32 = box_center.astype(np.float32)
+        self.points = points  # a large fleet: ``<path>/points``, its box centres only
 
     def add(self, time: float, step: int, view: FleetView) -> None:
         """Buffer the frame: copies of the pose (position, quaternion (x, y, z, w)) and wheel centres."""
@@ -79,6 +80,10 @@ class FleetFrames(ColumnBuffer):
         frames, n = pose.shape[:2]
         # float32, as the state is: the offset's rounding (~1e-7 m) is far below the position's.
         centers = box_centers(pose[..., :3], pose[..., 3:], self.box_center32)
+        if self.points:
+            send(f"{self.path}/points", indexes=indexes, columns=rr.Points3D.columns(
+                positions=centers.reshape(-1, 3)).partition(np.full(frames, n)))
+            return
         send(f"{self.path}/bodies", indexes=indexes, columns=rr.Boxes3D.columns(
             centers=centers.reshape(-1, 3), quaternions=pose[..., 3:].reshape(-1, 4),
         ).partition(np.full(frames, n)))

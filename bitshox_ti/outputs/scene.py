@@ -175,10 +175,16 @@ def log_stage(log: Log, name: str, g: dict[str, Any]) -> None:
                                                     colors=[(240, 240, 240)]), static=True)
 
 
-def log_fleet(log: Log, fleet_path: str, specs: Sequence[Any], class_ids: np.ndarray, half: np.ndarray) -> None:
+def log_fleet(log: Log, fleet_path: str, specs: Sequence[Any], class_ids: np.ndarray, half: np.ndarray,
+              points: bool = False) -> None:
     """``<fleet_path>/bodies`` and ``/wheels``: what stays of every car's box (half sizes, colour,
-    class, solid fill) and wheels (tire radii)."""
+    class, solid fill) and wheels (tire radii); a fleet recorded as points (``points``): its
+    ``<fleet_path>/points`` instead (radius half the car's length, colour, class)."""
     colors = np.array([_hex_rgb(s.color) for s in specs], np.uint8)
+    if points:
+        log(f"{fleet_path}/points", rr.Points3D.from_fields(
+            radii=half[:, 0].astype(np.float32), colors=colors, class_ids=class_ids), static=True)
+        return
     radii = np.array([[s.tire_radius_front] * 2 + [s.tire_radius_rear] * 2 for s in specs], np.float32)
     log(f"{fleet_path}/bodies", rr.Boxes3D.from_fields(
         half_sizes=half, colors=colors, class_ids=class_ids,

@@ -47,6 +47,11 @@ Entity layout (*static* = logged once, for all times; *frame* = every :meth:`Rec
   per *frame*.
 - ``world/fleet/wheels``: every wheel centre as ONE ``Points3D`` with 4·N instances (car-major,
   FL, FR, RL, RR); radii (tire radius) *static*, positions per *frame*.
+- ``world/fleet/points`` instead of both for a fleet of more than ``POINTS_ABOVE`` (5,000) cars:
+  every car's box centre as ONE ``Points3D``; radii (half the car's length), colours and class ids
+  *static*, positions at most ``POINTS_HZ`` (2) frames per simulated second (the tracked cars, the
+  series and the events keep every frame): Rerun draws points far faster than many boxes, and the
+  file stays small (~12 bytes per car per frame).
 - ``world/tracked/car_<i>`` (tracked cars): ``Transform3D`` per *frame*, translation = centre of
   mass, quaternion = orientation; child ``world/tracked/car_<i>/box``: the body box in the car frame
   as a highlighted wireframe *static*.
@@ -147,10 +152,13 @@ from .scene import (
     terrain_mesh,
 )
 
-__all__ = ["CONTACT_SERIES", "FLUSH_EVERY", "FORCE_SCALE", "LEVELS", "MAX_MESH_VERTICES", "ROUTE_LIFT", "SCENE_FLUSH_BYTES", "SERIES",
+__all__ = ["CONTACT_SERIES", "FLUSH_EVERY", "FORCE_SCALE", "LEVELS", "MAX_MESH_VERTICES", "POINTS_ABOVE", "ROUTE_LIFT",
+           "SCENE_FLUSH_BYTES", "SERIES",
            "SIM_SERIES", "Recording", "box_centers", "route_geometry", "terrain_mesh"]
 
 FLUSH_EVERY = 64  # frames buffered (at most) between send_columns batches
+POINTS_ABOVE = 5000  # [cars] a larger fleet is recorded as points (Rerun draws them far faster than boxes)
+POINTS_HZ = 2.0  # [Hz] at most this many of its frames per simulated second (the tracked cars: every frame)
 SCENE_FLUSH_BYTES = 4 << 20  # the fleet's boxes and wheels are also written once this much is buffered
 LEVELS = ("TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
 _SERIES_NAME = re.compile(r"^[A-Za-z0-9_.\-]+(/[A-Za-z0-9_.\-]+)*$")
@@ -236,7 +244,9 @@ class Recording:
         self._closed = False
         self._frames = 0
         self._fleet_names: list[str] = []
-        self._scene_buf = FleetFrames(f"world/fleet{self._part}", box_center)  # flushed by size too
+        self._points = self.n_cars > POINTS_ABOVE  # a large fleet: points, at most POINTS_HZ
+        self._last_scene = -np.inf
+        self._scene_buf = FleetFrames(f"world/fleet{self._part}", box_center, self._points)  # flushed by size too
         self._scene_frames = max(1, min(self._batch(), SCENE_FLUSH_BYTES // (self.n_cars * SCENE_BYTES_PER_CAR)))
         self._tracked_buf = TrackedFrames(fleet.view, self.track, self._first)
         self._fleet_buf = FleetSeries(self._part)
@@ -266,7 +276,7 @@ class Recording:
             log_stage(log, str(self.stage.name), route)
         if self._lights is not None:
             log_network(log, self.stage.network, terrain)
-        log_fleet(log, f"world/fleet{self._part}", fleet.specs, self.class_ids, half)
+        log_fleet(log, f"world/fleet{self._part}", fleet.specs, self.class_ids, half, self._points)
         sim = fleet.view.sim
         for i in self.track:
             g = self._first + i  # the car's index in the run: its name in the recording
@@ -319,7 +329,9 @@ class Recording:
             self._lights.update(self.stream.log, self._time)
         # Per frame only float32 copies of the fields recorded (the named views of the fleet's
         # buffers); everything derived from them is computed per batch, vectorised over the frames.
-        self._scene_buf.add(self._time, self._step, view)
+        if not self._points or self._time >= self._last_scene + 1.0 / POINTS_HZ - 1e-9:
+            self._scene_buf.add(self._time, self._step, view)
+            self._last_scene = self._time
         if self.track:
             self._tracked_buf.add(self._time, self._step, view, inputs)
         self._fleet_buf.add(self._time, self._step, series)
