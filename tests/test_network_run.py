@@ -125,6 +125,8 @@ def test_a_network_field_that_does_not_fit_is_refused():
     with pytest.raises(ValueError, match=r"stage crossroads: 5000 cars do not fit: its [\d.]+ lane-km that routes "
                                          r"drive hold at most \d+"):
         stage.lane_spacing(5000)
+    with pytest.raises(ValueError, match="start='grid': stage crossroads is a road network"):
+        stage.with_start("grid")
     dense = stage.with_start("spread", density=100.0)
     with pytest.raises(ValueError, match=r"do not fit at density=100 cars/km/lane"):
         dense.lane_spacing(1000)

@@ -328,6 +328,9 @@ class Stage:
         [cars/km/lane], that far apart (the field then takes as much road as it needs)."""
         if start not in (None, "grid", "spread"):
             raise ValueError(f"start={start!r}: must be 'grid' or 'spread'")
+        if start == "grid" and self.is_network:
+            raise ValueError(f"start='grid': stage {self.name} is a road network; its field starts spread "
+                             f"along its lanes (start='spread')")
         if density is not None:
             if start == "grid" or (start is None and self.spawn_layout != "spread"):
                 raise ValueError(f"density={density:g}: only for a spread start (start='spread')")
