@@ -96,7 +96,8 @@ def equilibrium_speed(gap, v0, p: IDMParams, iterations: int = 60):
     lo, hi = np.zeros(gap.shape), v0.copy()
     for _ in range(iterations):
         v = 0.5 * (lo + hi)
-        wide = equilibrium_gap(v, v0, p) > gap
+        with np.errstate(divide="ignore"):  # v reaching v0 (a gap beyond any): s_e = inf, still wide
+            wide = equilibrium_gap(v, v0, p) > gap
         lo, hi = np.where(wide, lo, v), np.where(wide, v, hi)
     return np.where(gap > p.min_gap, lo, 0.0)
 
