@@ -99,7 +99,10 @@ def _surface_grid(surfaces: Any, shape: tuple[int, int]) -> np.ndarray:
     if arr.shape != shape:
         raise ValueError(f"surfaces: shape {arr.shape} does not match heights shape {shape}")
     if arr.dtype.kind in "iu":
-        for value in np.unique(arr):
+        lo, hi = int(arr.min()), int(arr.max())
+        # The ids present (a count over their small range is a pass over the grid; np.unique sorts it).
+        present = np.flatnonzero(np.bincount((arr - lo).ravel())) + lo if hi - lo < 4096 else np.unique(arr)
+        for value in present:
             Surface.parse(int(value), field="surfaces")
         return arr.astype(np.int32)
     if arr.dtype.kind == "U":

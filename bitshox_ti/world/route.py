@@ -125,8 +125,12 @@ class Route:
         apply over arc-length ranges. ValueError names the offending argument."""
         width = checks.number(gt=0)("width", width)
         road = Surface.parse(surface, field="surface")
-        pts = np.array(checks.rows("waypoints", waypoints, (("x", checks.number()), ("y", checks.number()))),
-                       dtype=np.float64)
+        if isinstance(waypoints, np.ndarray) and waypoints.dtype.kind == "f" and waypoints.ndim == 2 \
+                and waypoints.shape[1] == 2 and np.isfinite(waypoints).all():  # a computed path: checked at once
+            pts = waypoints.astype(np.float64)
+        else:
+            pts = np.array(checks.rows("waypoints", waypoints, (("x", checks.number()), ("y", checks.number()))),
+                           dtype=np.float64)
         if len(pts) < (3 if closed else 2):
             kind, least = ("a closed", 3) if closed else ("an open", 2)
             raise ValueError(f"waypoints: {len(pts)} given; {kind} route needs at least {least}")
