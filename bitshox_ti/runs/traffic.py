@@ -137,12 +137,15 @@ class TrafficDriver(AutopilotDriver):
         fwd = quat.rotate(state.orientation[live], np.array([1.0, 0.0, 0.0]))
         speeds = np.zeros(self.n)
         speeds[live] = np.maximum(np.einsum("ij,ij->i", state.velocity[live], fwd), 0.0)
-        p = IDMParams(**{k: v[live] for k, v in self.per_car.items()})
         limit = self.paths.sample(self.paths.speed_limit, self.car_route[live], progress[live])
         v0 = np.maximum(np.minimum(self.top_speed * self.pace[live], limit), 0.1)
         finished = ~self.closed & (progress >= self.finish_s)
-        lane[live] = changes(self, live, state, progress, lateral, speeds, finished, p, v0, self.mobil, road, lane,
-                             want, self.blocking(state, finished))
+        multi = choice.lanes[road[live]] > 1  # a car on a one-lane carriageway has no lane to change to
+        if multi.any():
+            on = live[multi]
+            p_on = IDMParams(**{k: v[on] for k, v in self.per_car.items()})
+            lane[on] = changes(self, on, state, progress, lateral, speeds, finished, p_on, v0[multi], self.mobil,
+                               road, lane, want, self.blocking(state, finished))
         self.lane_index = lane
         self.wrong_lane = want != lane  # (n,) not yet in the lane its turn needs: it waits at the turn
         target = choice.offset(road[live], lane[live])
