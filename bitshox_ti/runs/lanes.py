@@ -90,9 +90,10 @@ def _next_carriageways(network) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def look_through(driver, live, progress, lateral, blocking, reach: float):
     """(ahead, gap) (len(live),) for the cars within ``reach`` [m] of their leg's end: the first car
-    on the carriageway their route goes on to, in the corner onto it or past it, and the gap to it
-    (its distance from the corner's start plus theirs to the leg's end): so a car about to turn or
-    merge queues behind the cars that just did. inf where there is none (or the car is not that near)."""
+    on the carriageway their route goes on to past the point where the route joins it, and the gap
+    to it along the car's path (theirs to the leg's end, the corner, then along that road): so a car
+    about to turn or merge queues behind the cars that just did. inf where there is none (or the car
+    is not that near)."""
     choice = driver.lane_choice
     key, pos, period = driver.queues(progress)
     _, _, _, leg = driver.carriageways.position(driver.car_route, progress)
@@ -105,9 +106,9 @@ def look_through(driver, live, progress, lateral, blocking, reach: float):
         return np.zeros(len(live), int), np.full(len(live), np.inf)
     key, pos = key.copy(), pos.copy()
     key[live[near]] = next_key[near]
-    # From where the corner begins on the next carriageway (its entry less the corner's length):
-    # the cars in the corner or past it are ahead, a car still approaching on that road is not.
-    pos[live[near]] = (choice.next_entry - choice.corner)[route, leg_live][near]
+    # From where the route joins the next carriageway: the cars past it are ahead (a car still
+    # approaching that point on the other road is not); the gap adds the corner's length to it.
+    pos[live[near]] = choice.next_entry[route, leg_live][near]
     road = next_key[near] // 2
     moved = lateral.copy()
     moved[live[near]] = choice.offset(road, choice.entry_lane(route[near], np.minimum(leg_live[near] + 1,
@@ -118,7 +119,7 @@ def look_through(driver, live, progress, lateral, blocking, reach: float):
     period[live[near]] = np.where(cw.road_closed[road], cw.road_length[road], np.inf)
     ahead, gap = driver.leaders(live[near], progress, moved, blocking, (key, pos, period))
     out_ahead, out_gap = np.zeros(len(live), int), np.full(len(live), np.inf)
-    out_ahead[near], out_gap[near] = ahead, gap + remaining[near]
+    out_ahead[near], out_gap[near] = ahead, gap + remaining[near] + choice.corner[route, leg_live][near]
     return out_ahead, out_gap
 
 
