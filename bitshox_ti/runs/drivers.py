@@ -497,6 +497,16 @@ class AutopilotDriver(Driver):
         ahead = cand[rows, j]
         return ahead, gap[rows, j] - 0.5 * (self.length[query] + self.length[ahead])
 
+    def on_roads(self, progress) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """On a road network, (carriageway key, position, period, leg) of every car at route
+        positions ``progress`` (``Carriageways.position``), computed once per progress array: the
+        route tracker hands out a new one at each update, and a control step asks many times (the
+        car-following, MOBIL's searches, the look-through, the junction rules)."""
+        cached = getattr(self, "_on_roads", None)
+        if cached is None or cached[0] is not progress:
+            self._on_roads = (progress, self.carriageways.position(self.car_route, progress))
+        return self._on_roads[1]
+
     def side_by_side(self, cand, query, lateral) -> np.ndarray:
         """(q, k) bool: whether each candidate car overlaps its query car sideways (so one is in the
         other's lane): their offsets closer than half their widths + 0.3 m."""
@@ -508,7 +518,7 @@ class AutopilotDriver(Driver):
         is a queue of its own (its cars' route positions, wrapped on a closed route); on a road
         network each carriageway is (``Stage.carriageways``)."""
         if self.carriageways is not None:
-            key, pos, period, _ = self.carriageways.position(self.car_route, progress)
+            key, pos, period, _ = self.on_roads(progress)
             return key, pos, period
         pos = np.where(self.closed, np.mod(progress, self.route_length), progress)
         return self.car_route, pos, np.where(self.closed, self.route_length, np.inf)

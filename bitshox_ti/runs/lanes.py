@@ -96,7 +96,7 @@ def look_through(driver, live, progress, lateral, blocking, reach: float):
     is not that near)."""
     choice = driver.lane_choice
     key, pos, period = driver.queues(progress)
-    _, _, _, leg = driver.carriageways.position(driver.car_route, progress)
+    leg = driver.on_roads(progress)[3]
     route = driver.car_route[live]
     leg_live = np.minimum(leg[live], choice.next_key.shape[1] - 1)
     remaining = choice.leg_end[route, leg_live] - progress[live]

@@ -127,7 +127,7 @@ class TrafficDriver(AutopilotDriver):
         if live.size == 0:
             return
         choice = self.lane_choice
-        key, _, _, leg = self.carriageways.position(self.car_route, progress)
+        key, _, _, leg = self.on_roads(progress)
         road = key // 2
         entered = leg != self.leg_now  # on a new leg's road since the last control step
         lane = np.where(entered, choice.entry_lane(self.car_route, leg, road, self.lane_index), self.lane_index)
@@ -137,14 +137,14 @@ class TrafficDriver(AutopilotDriver):
         fwd = quat.rotate(state.orientation[live], np.array([1.0, 0.0, 0.0]))
         speeds = np.zeros(self.n)
         speeds[live] = np.maximum(np.einsum("ij,ij->i", state.velocity[live], fwd), 0.0)
-        limit = self.paths.sample(self.paths.speed_limit, self.car_route[live], progress[live])
-        v0 = np.maximum(np.minimum(self.top_speed * self.pace[live], limit), 0.1)
-        finished = ~self.closed & (progress >= self.finish_s)
         multi = choice.lanes[road[live]] > 1  # a car on a one-lane carriageway has no lane to change to
         if multi.any():
             on = live[multi]
+            limit = self.paths.sample(self.paths.speed_limit, self.car_route[on], progress[on])
+            v0 = np.maximum(np.minimum(self.top_speed * self.pace[on], limit), 0.1)
             p_on = IDMParams(**{k: v[on] for k, v in self.per_car.items()})
-            lane[on] = changes(self, on, state, progress, lateral, speeds, finished, p_on, v0[multi], self.mobil,
+            finished = ~self.closed & (progress >= self.finish_s)
+            lane[on] = changes(self, on, state, progress, lateral, speeds, finished, p_on, v0, self.mobil,
                                road, lane, want, self.blocking(state, finished))
         self.lane_index = lane
         self.wrong_lane = want != lane  # (n,) not yet in the lane its turn needs: it waits at the turn
@@ -218,7 +218,7 @@ class TrafficDriver(AutopilotDriver):
         v0 = np.maximum(v_road, 0.1)
         a = idm_acceleration(speed, v0, gap, closing, p)
         if self.rules is not None:  # a stop line to stop at: a standing car there
-            key, pos, _, leg = self.carriageways.position(self.car_route, progress)
+            key, pos, _, leg = self.on_roads(progress)
             present = self.blocking(state, finished)
             slow_lane = self.lane_index == self.lane_choice.lanes[key // 2] - 1
             line = self.rules.stop_gaps(self.time, key, pos, speeds, present, self.car_route, leg, slow_lane)[live]
