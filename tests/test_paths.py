@@ -57,6 +57,40 @@ def test_each_car_looks_up_its_own_route():
         np.testing.assert_array_equal(pi[on] - paths.first[k], ri)
 
 
+def test_segment_of_is_a_binary_search_of_the_global_arc_length():
+    """segment_of finds each segment from the sample spacing and steps to it: the result must be
+    the binary search's (the last sample at or before base + s, clipped to the route), on many
+    routes, at samples exactly, beyond the ends and at NaN."""
+    routes = [LOOP, ROAD] + [Route.from_waypoints(RNG.uniform(0, 400, (5, 2)), width=6.0, closed=bool(k % 2))
+                             for k in range(6)]
+    paths = Paths(routes)
+    n = 4000
+    r = RNG.integers(0, len(routes), n)
+    s = RNG.uniform(-0.2, 1.2, n) * paths.length[r]
+    exact = RNG.random(n) < 0.2  # at a sample exactly
+    s[exact] = paths.s[paths.first[r[exact]] + RNG.integers(0, 3, exact.sum())]
+    s[:4] = [np.nan, np.inf, -np.inf, 0.0]
+    length = paths.length[r]
+    with np.errstate(invalid="ignore"):
+        s = np.where(paths.closed[r], np.mod(s, length), np.clip(s, 0.0, length))
+    first = paths.first[r]
+    want = np.clip(np.searchsorted(paths.global_s, paths.base[r] + s, side="right") - 1,
+                   first, first + paths.segments[r] - 1)
+    np.testing.assert_array_equal(paths.segment_of(r, s), want)
+
+
+def test_sample_ahead_is_sample_at_each_point_ahead():
+    paths = Paths([LOOP, ROAD])
+    n, k = 300, 7
+    r = RNG.integers(0, 2, n)
+    s = RNG.uniform(-20.0, 600.0, n)
+    ahead = RNG.uniform(0.0, 80.0, (n, 1)) * np.linspace(0.0, 1.0, k)[None, :]
+    got = paths.sample_ahead((paths.curvature, paths.speed_limit), r, s, ahead)
+    for field, values in zip((paths.curvature, paths.speed_limit), got):
+        want = paths.sample(field, np.repeat(r, k), (s[:, None] + ahead).ravel()).reshape(n, k)
+        np.testing.assert_array_equal(values, want)
+
+
 def test_path_tracker_is_route_tracker_on_one_route_and_unwraps_laps():
     n = 50
     s0 = np.linspace(0, LOOP.length, n, endpoint=False)

@@ -30,6 +30,7 @@ TC_SLIP_LOW, TC_SLIP_HIGH = 0.8, 1.2  # traction control: full throttle up to 0.
 TC_SPEED = 3.0  # [m/s] below this the traction control allows the slip speed of the peak slip at this speed
 SLIDE_ANGLE = 0.05  # [rad] stability control (sim cars): body slip angle from which it acts (fully at twice it)
 SLIDE_SPEED = 5.0  # [m/s] and the speed above which
+QUEUE_ORDERS = 4  # sorted queues kept by AutopilotDriver.queue_order
 PEAK_SLIP = np.array([magic_formula_peak(b, c, e) for b, c, _d, e in MAGIC_FORMULA])  # per surface id
 
 
@@ -318,7 +319,6 @@ class AutopilotDriver(Driver):
         super().reset(fleet, stage)
         self.paths = stage_paths(stage)
         self.solid = bool(getattr(fleet, "collisions", False))  # whether the cars ahead can be hit
-        self.road = np.stack([self.paths.curvature, self.paths.speed_limit], axis=1)  # (M, 2)
         self.tracker = tracker or PathTracker(self.paths, np.zeros(self.n, np.int64), stage.start_s(fleet.n_cars))
         self.car_route = self.tracker.car_route
         self.closed = self.paths.closed[self.car_route]
@@ -400,10 +400,8 @@ class AutopilotDriver(Driver):
         a_brake = self.A_BRAKE * grip * pace
         preview = speed**2 / (2 * a_brake) + lookahead + 10.0
         d = preview[:, None] * np.linspace(0.0, 1.0, self.PREVIEW)[None, :]
-        s_ahead = s[:, None] + d
-        ahead = paths.sample(self.road, np.repeat(route, self.PREVIEW), s_ahead.ravel())  # curvature, limit
-        kappa = np.abs(ahead[:, 0]).reshape(s_ahead.shape)
-        limit = ahead[:, 1].reshape(s_ahead.shape)
+        kappa, limit = paths.sample_ahead((paths.curvature, paths.speed_limit), route, s, d)
+        kappa = np.abs(kappa)
         v_corner = np.minimum(np.sqrt(a_lat[:, None] / np.maximum(kappa, 1e-6)), limit)
         v_allowed = np.sqrt(v_corner**2 + 2 * a_brake[:, None] * d).min(axis=1)
         if not self.closed.all():  # an open route ends: be able to stop before its end
@@ -471,10 +469,9 @@ class AutopilotDriver(Driver):
         progress, lateral, blocking: (n,), every car; ``queues``: (key, position, period) of every
         car, if not ``queues(progress)`` (e.g. positions flipped, to find the cars behind)."""
         key, pos, period = self.queues(progress) if queues is None else queues
-        idx = np.flatnonzero(blocking)
+        idx = self.queue_order(key, pos, blocking)
         if len(idx) == 0:
             return np.zeros(len(query), int), np.full(len(query), np.inf)
-        idx = idx[np.lexsort((pos[idx], key[idx]))]  # by queue, then along it (stable)
         # One sorted array of queue·span + position: each query's first car ahead in its own queue.
         span = float(np.max(pos[idx], initial=0.0)) + float(np.max(pos[query], initial=0.0)) + 1.0
         order = key[idx] * span + pos[idx]
@@ -497,15 +494,27 @@ class AutopilotDriver(Driver):
         ahead = cand[rows, j]
         return ahead, gap[rows, j] - 0.5 * (self.length[query] + self.length[ahead])
 
+    def queue_order(self, key, pos, blocking) -> np.ndarray:
+        """The ``blocking`` cars' indices by queue ``key``, then along it by ``pos`` (a stable
+        sort), kept for the last few (key, pos) arrays: a control step asks for the same order many
+        times (the car-following, MOBIL's searches ahead and behind in each lane)."""
+        cache = self.__dict__.setdefault("_queue_orders", [])
+        for k, p, b, idx in cache:
+            if k is key and p is pos and np.array_equal(b, blocking):
+                return idx
+        idx = np.flatnonzero(blocking)
+        idx = idx[np.lexsort((pos[idx], key[idx]))]
+        cache.insert(0, (key, pos, blocking.copy(), idx))
+        del cache[QUEUE_ORDERS:]
+        return idx
+
     def on_roads(self, progress) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """On a road network, (carriageway key, position, period, leg) of every car at route
-        positions ``progress`` (``Carriageways.position``), computed once per progress array: the
-        route tracker hands out a new one at each update, and a control step asks many times (the
-        car-following, MOBIL's searches, the look-through, the junction rules)."""
-        cached = getattr(self, "_on_roads", None)
-        if cached is None or cached[0] is not progress:
-            self._on_roads = (progress, self.carriageways.position(self.car_route, progress))
-        return self._on_roads[1]
+        positions ``progress`` (``Carriageways.position``), computed once per tracker update for
+        the tracker's own progress (``PathTracker.on_roads``: a control step asks many times)."""
+        if progress is self.tracker.progress:
+            return self.tracker.on_roads(self.carriageways)
+        return self.carriageways.position(self.car_route, progress)
 
     def side_by_side(self, cand, query, lateral) -> np.ndarray:
         """(q, k) bool: whether each candidate car overlaps its query car sideways (so one is in the
@@ -520,5 +529,8 @@ class AutopilotDriver(Driver):
         if self.carriageways is not None:
             key, pos, period, _ = self.on_roads(progress)
             return key, pos, period
-        pos = np.where(self.closed, np.mod(progress, self.route_length), progress)
-        return self.car_route, pos, np.where(self.closed, self.route_length, np.inf)
+        cached = getattr(self, "_route_queues", None)
+        if cached is None or cached[0] is not progress:
+            pos = np.where(self.closed, np.mod(progress, self.route_length), progress)
+            self._route_queues = (progress, (self.car_route, pos, np.where(self.closed, self.route_length, np.inf)))
+        return self._route_queues[1]

@@ -105,7 +105,8 @@ class Outcomes:
         a road network its carriageway's (a route's path is as narrow as its narrowest road)."""
         if self.carriageways is None:
             return self.width
-        key, _, _, _ = self.carriageways.position(self.car_route, s)
+        at_progress = s is self.tracker.progress  # (the tracker's positions: computed once per update)
+        key = (self.tracker.on_roads(self.carriageways) if at_progress else self.carriageways.position(self.car_route, s))[0]
         return self.carriageway_width[key // 2]
 
     def contact_events(self, car, other, step, speed) -> None:

@@ -37,6 +37,7 @@ class Paths:
         self.width = np.array([r.width for r in self.routes])
         self.segments = np.where(self.closed, counts, counts - 1)  # segments per route
         self.base = np.concatenate([[0.0], np.cumsum(self.length + 1.0)[:-1]])  # [m] each route's offset
+        self.per_metre = self.segments / np.maximum(self.length, 1e-9)  # [1/m] segments per metre, each route
         cat = lambda name: np.concatenate([getattr(r, name) for r in self.routes])  # noqa: E731
         self.points, self.s, self.heading = cat("points"), cat("s"), cat("heading")
         self.curvature, self.speed_limit, self.surface = cat("curvature"), cat("speed_limit"), cat("surface")
@@ -52,13 +53,32 @@ class Paths:
     def locate(self, route: np.ndarray, s: Any) -> tuple[np.ndarray, np.ndarray]:
         """(global segment index, fraction along it) of positions s (n,) on routes ``route`` (n,),
         wrapped (closed routes) or clamped (open ones), as ``Route.locate``."""
-        s = np.asarray(s, dtype=np.float64).ravel()
+        return self._locate(route, np.asarray(s, dtype=np.float64).ravel())
+
+    def _locate(self, route: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """locate() for any shapes of route and s that broadcast together."""
         length = self.length[route]
         s = np.where(self.closed[route], np.mod(s, length), np.clip(s, 0.0, length))
-        first = self.first[route]
-        index = np.searchsorted(self.global_s, self.base[route] + s, side="right") - 1
-        index = np.clip(index, first, first + self.segments[route] - 1)
+        index = self.segment_of(route, s)
         return index, np.clip((s - self.s[index]) / self.seg_len[index], 0.0, 1.0)
+
+    def segment_of(self, route: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """The global segment index holding s (n,) (in [0, length]) on each route: the last sample
+        at or before it, as ``np.searchsorted(global_s, base + s, "right") − 1`` clipped to the
+        route's segments gives, but found from the sample spacing (~2 m, nearly uniform) and moved
+        a sample at a time until it brackets s: two gathers per car instead of a binary search's
+        ~20 cache misses."""
+        first, last = self.first[route], self.first[route] + self.segments[route] - 1
+        q = self.base[route] + s
+        with np.errstate(invalid="ignore"):
+            guess = np.where(np.isfinite(s), s * self.per_metre[route], 0.0).astype(np.int64)
+        index = np.where(np.isnan(s), last, np.clip(first + guess, first, last))
+        while True:
+            down = (index > first) & (self.global_s[index] > q)
+            up = (index < last) & (self.global_s[np.minimum(index + 1, len(self.s) - 1)] <= q)
+            if not (down.any() or up.any()):
+                return index
+            index = index - down + up
 
     def at(self, route: np.ndarray, s: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(points (n, 2), heading (n,), global index (n,)) at s on each car's route (``Route.at``)."""
@@ -70,12 +90,16 @@ class Paths:
         """A per-sample field (M,) or (M, k) (the routes' fields concatenated) at s (``Route.sample``)."""
         values = np.asarray(field, dtype=np.float64)
         index, t = self.locate(route, s)
-        if values.ndim == 2:
-            t = t[:, None]
-        f0, f1 = values[index], values[self.next[index]]
-        with np.errstate(invalid="ignore"):
-            mid = (1.0 - t) * f0 + t * f1
-        return np.where((f0 == f1) | (t <= 0.0), f0, np.where(t >= 1.0, f1, mid))
+        return interpolate(values, index, self.next[index], t[:, None] if values.ndim == 2 else t)
+
+    def sample_ahead(self, fields: Sequence[np.ndarray], route: np.ndarray, s: np.ndarray, ahead: np.ndarray
+                     ) -> list[np.ndarray]:
+        """Per-sample fields (M,) each at s + ahead (n, k) on each car's route (n,) (s (n,)): a
+        (n, k) array per field, ``sample(field, np.repeat(route, k), (s[:, None] + ahead).ravel())``
+        reshaped, from the route's tables gathered once per car."""
+        index, t = self._locate(np.asarray(route)[:, None], s[:, None] + ahead)
+        nxt = self.next[index]
+        return [interpolate(np.asarray(f, dtype=np.float64), index, nxt, t) for f in fields]
 
     def project(self, route: np.ndarray, x: np.ndarray, y: np.ndarray, hint: np.ndarray | None,
                 window: int = PROJECT_WINDOW) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -131,6 +155,15 @@ class Paths:
         return s, lateral, index
 
 
+def interpolate(values: np.ndarray, index: np.ndarray, nxt: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``values`` between samples ``index`` and ``nxt`` at fractions t, linearly; exactly a sample's
+    value at t = 0 or 1 or where the two are equal (so an infinite speed limit stays infinite)."""
+    f0, f1 = values[index], values[nxt]
+    with np.errstate(invalid="ignore"):
+        mid = (1.0 - t) * f0 + t * f1
+    return np.where((f0 == f1) | (t <= 0.0), f0, np.where(t >= 1.0, f1, mid))
+
+
 class PathTracker:
     """``RouteTracker`` for cars on routes of their own: each car's position along its route
     (unwrapped across laps on closed routes, from ``start_s``), its lateral offset, cached per time."""
@@ -143,6 +176,14 @@ class PathTracker:
         self.progress: np.ndarray | None = None
         self.lateral: np.ndarray | None = None
         self._hint: np.ndarray | None = None
+        self._roads: tuple | None = None
+
+    def on_roads(self, carriageways: "Carriageways") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``carriageways.position`` of every car at its progress, computed once per update (the
+        driver's car-following, lane changes and junction rules and the outcomes all ask)."""
+        if self._roads is None or self._roads[0] is not self.progress:
+            self._roads = (self.progress, carriageways.position(self.car_route, self.progress))
+        return self._roads[1]
 
     def state_dict(self) -> dict:
         return {"time": self.time, "progress": self.progress, "lateral": self.lateral, "hint": self._hint}

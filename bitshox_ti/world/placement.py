@@ -11,6 +11,7 @@ at the slot's position, offset to its lane.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -33,6 +34,7 @@ class Slots:
     lane_width: np.ndarray  # (K,) [m]
 
 
+@functools.lru_cache(maxsize=4)
 def _covers(network: Network) -> dict[tuple[int, int], list[tuple[int, int, float, float]]]:
     """{(road, direction): [(route, leg, u_from, u_to)]}: the stretches of each carriageway a route
     drives before its finish, u [m] along the road in the direction of travel from its start."""
@@ -49,18 +51,27 @@ def _covers(network: Network) -> dict[tuple[int, int], list[tuple[int, int, floa
     return out
 
 
+@functools.lru_cache(maxsize=4)
+def _junction_reach(network: Network) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """{road: (s (J,), reach (J,))}: where along each road its junctions are [m] and how far either
+    side a slot must keep from them: half the widest crossing road's width + JUNCTION_CLEAR."""
+    out: dict[int, tuple[list, list]] = {}
+    for junction in network.junctions:
+        for road in dict.fromkeys(junction.roads):  # a road met twice: where it first meets
+            reach = max(network.roads[i].route.width for i in junction.roads if i != road) / 2 + JUNCTION_CLEAR
+            at, reaches = out.setdefault(road, ([], []))
+            at.append(junction.s[junction.roads.index(road)])
+            reaches.append(reach)
+    return {road: (np.array(at), np.array(reach)) for road, (at, reach) in out.items()}
+
+
 def _clear_of_junctions(network: Network, road: int, direction: int, u: np.ndarray) -> np.ndarray:
     """(K,) bool: positions u along a carriageway that are not inside a junction."""
-    length = network.roads[road].route.length
-    ok = np.ones(len(u), bool)
-    for junction in network.junctions:
-        if road not in junction.roads:
-            continue
-        s = junction.s[junction.roads.index(road)]
-        at = s if direction > 0 else length - s
-        reach = max(network.roads[i].route.width for i in junction.roads if i != road) / 2 + JUNCTION_CLEAR
-        ok &= np.abs(u - at) > reach
-    return ok
+    if road not in _junction_reach(network):
+        return np.ones(len(u), bool)
+    s, reach = _junction_reach(network)[road]
+    at = s if direction > 0 else network.roads[road].route.length - s
+    return (np.abs(u[:, None] - at[None, :]) > reach[None, :]).all(axis=1)
 
 
 def slots(network: Network, spacing: float, seed: int) -> Slots:
