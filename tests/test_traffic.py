@@ -6,7 +6,7 @@ import pytest
 
 import bitshox_ti as bs
 from bitshox_ti.commands import args as cli_args
-from bitshox_ti.runs.idm import IDMParams, equilibrium_gap
+from bitshox_ti.runs.idm import IDMParams, MOBILParams, equilibrium_gap
 from bitshox_ti.runs.traffic import TrafficDriver
 
 RING = bs.Stage.load("ring_road")
@@ -75,6 +75,17 @@ def test_parameters_per_car_from_python_and_toml(tmp_path):
     t = TrafficDriver.load(good, seed=1)
     assert t.top_speed == 12.0 and t.idm.time_headway == 1.2
     np.testing.assert_array_equal(t.idm.min_gap, [2.0, 3.0, 4.0, 5.0])
+    mobil = tmp_path / "mobil.toml"
+    mobil.write_text("politeness = [0.0, 0.1, 0.2, 0.3]\nsafe_decel = 3.0\n")
+    m = TrafficDriver.load(mobil)
+    np.testing.assert_array_equal(m.mobil.politeness, [0.0, 0.1, 0.2, 0.3])
+    assert m.mobil.safe_decel == 3.0 and m.mobil.threshold == 0.2
+    with pytest.raises(ValueError, match="MOBIL safe_decel"):
+        TrafficDriver(mobil=MOBILParams(safe_decel=np.array([4.0, 0.0])))
+    m.reset(fleet, RING)
+    np.testing.assert_array_equal(m.mobil_per_car["politeness"], [0.0, 0.1, 0.2, 0.3])
+    with pytest.raises(ValueError, match="MOBIL politeness: 4 values for 3 cars"):
+        m.reset(bs.Fleet(RING.terrain, [bs.CarSpec.preset("family")] * 3), RING)
     bad = tmp_path / "bad.toml"
     bad.write_text("headway = 1.2\n")
     with pytest.raises(ValueError, match="unknown key 'headway'"):

@@ -27,9 +27,8 @@ MIN_ROOM = 1.0  # [m] bumper to bumper, the least room ahead and behind in a new
 class LaneChoice:
     """The lanes of a traffic driver's cars on a network (module docstring)."""
 
-    def __init__(self, network, carriageways, mobil: MOBILParams | None = None):
+    def __init__(self, network, carriageways):
         self.network, self.carriageways = network, carriageways
-        self.mobil = (mobil or MOBILParams()).validate()
         self.lanes = np.array([r.lanes for r in network.roads])
         self.lane_width = np.array([r.lane_width for r in network.roads])
         self.carriageway = np.array([r.carriageway for r in network.roads])

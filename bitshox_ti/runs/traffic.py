@@ -9,7 +9,7 @@ the autopilot's throttle and brake law (``pedals``: a car asked to stop brakes t
 holds it), so the car's acceleration tracks the IDM's approximately (the car's own drive, brakes
 and tires limit it).
 
-Every IDM parameter is per car: a scalar for all, or an (n,) array.
+Every IDM and MOBIL parameter is per car: a scalar for all, or an (n,) array.
 
 Driver noise (``noise`` σ [m/s²], off by default): each car's acceleration is the IDM's plus its
 own noise ξ, an Ornstein–Uhlenbeck process of standard deviation σ and correlation time
@@ -54,7 +54,7 @@ class TrafficDriver(AutopilotDriver):
                  noise: float = 0.0, noise_time: float = 2.0, seed: int = 0, control_hz: float = DEFAULT_CONTROL_HZ):
         super().__init__(seed=seed, top_speed=desired_speed, control_hz=control_hz)
         self.idm = validate_per_car(idm or IDMParams())
-        self.mobil = (mobil or MOBILParams()).validate()
+        self.mobil = validate_per_car(mobil or MOBILParams())
         if not (isinstance(noise, (int, float)) and np.isfinite(noise) and noise >= 0):
             raise ValueError(f"noise={noise!r}: must be a number >= 0 [m/s²]")
         if not (isinstance(noise_time, (int, float)) and np.isfinite(noise_time) and noise_time > 0):
@@ -63,35 +63,38 @@ class TrafficDriver(AutopilotDriver):
 
     @classmethod
     def load(cls, path, *, seed: int = 0, control_hz: float = DEFAULT_CONTROL_HZ) -> "TrafficDriver":
-        """A traffic driver from a TOML file of IDM parameters (IDMParams' fields, each a number or a
-        list of one per car), ``desired_speed``, ``noise`` and ``noise_time`` (numbers); missing keys
-        keep their defaults."""
+        """A traffic driver from a TOML file of IDM and MOBIL parameters (IDMParams' and
+        MOBILParams' fields, each a number or a list of one per car), ``desired_speed``, ``noise``
+        and ``noise_time`` (numbers); missing keys keep their defaults."""
         import tomllib
 
         from ..base.files import open_data_file
 
         with open_data_file(path, "traffic driver file") as fh:
             table = tomllib.load(fh)
-        fields = {f.name for f in dataclasses.fields(IDMParams)}
+        idm_fields = {f.name for f in dataclasses.fields(IDMParams)}
+        mobil_fields = {f.name for f in dataclasses.fields(MOBILParams)}
         scalars = ("desired_speed", "noise", "noise_time")
         for key in table:
-            if key not in fields | set(scalars):
-                raise ValueError(f"{path}: unknown key {key!r}; allowed: {', '.join(scalars + tuple(sorted(fields)))}")
-        idm = {k: (np.asarray(v, float) if isinstance(v, list) else v) for k, v in table.items() if k in fields}
+            if key not in idm_fields | mobil_fields | set(scalars):
+                allowed = scalars + tuple(sorted(idm_fields)) + tuple(sorted(mobil_fields))
+                raise ValueError(f"{path}: unknown key {key!r}; allowed: {', '.join(allowed)}")
+        values = {k: (np.asarray(v, float) if isinstance(v, list) else v) for k, v in table.items()}
         try:
-            return cls(idm=IDMParams(**idm), **{k: table[k] for k in scalars if k in table}, seed=seed,
-                       control_hz=control_hz)
+            return cls(idm=IDMParams(**{k: v for k, v in values.items() if k in idm_fields}),
+                       mobil=MOBILParams(**{k: v for k, v in values.items() if k in mobil_fields}),
+                       **{k: table[k] for k in scalars if k in table}, seed=seed, control_hz=control_hz)
         except (TypeError, ValueError) as e:
             raise ValueError(f"{path}: {e}") from None
 
     def reset(self, fleet, stage=None, tracker=None):
         super().reset(fleet, stage, tracker=tracker)
-        self.per_car = {f.name: per_car(getattr(self.idm, f.name), self.n, f.name)
-                        for f in dataclasses.fields(IDMParams)}
+        self.per_car = per_car_table(self.idm, self.n)
+        self.mobil_per_car = per_car_table(self.mobil, self.n)
         self.xi = np.zeros(self.n)  # [m/s²] each car's driver noise
         network = getattr(stage, "is_network", False)
         self.rules = JunctionRules(stage.network, stage.carriageways) if network else None
-        self.lane_choice = LaneChoice(stage.network, stage.carriageways, self.mobil) if network else None
+        self.lane_choice = LaneChoice(stage.network, stage.carriageways) if network else None
         self.time = fleet.time
         if network:  # each car's lane on its carriageway, from where it starts
             progress, lateral = self.tracker.progress, self.tracker.lateral
@@ -143,8 +146,9 @@ class TrafficDriver(AutopilotDriver):
             limit = self.paths.sample(self.paths.speed_limit, self.car_route[on], progress[on])
             v0 = np.maximum(np.minimum(self.top_speed * self.pace[on], limit), 0.1)
             p_on = IDMParams(**{k: v[on] for k, v in self.per_car.items()})
+            m_on = MOBILParams(**{k: v[on] for k, v in self.mobil_per_car.items()})
             finished = ~self.closed & (progress >= self.finish_s)
-            lane[on] = changes(self, on, state, progress, lateral, speeds, finished, p_on, v0, self.mobil,
+            lane[on] = changes(self, on, state, progress, lateral, speeds, finished, p_on, v0, m_on,
                                road, lane, want, self.blocking(state, finished))
         self.lane_index = lane
         self.wrong_lane = want != lane  # (n,) not yet in the lane its turn needs: it waits at the turn
@@ -163,8 +167,8 @@ class TrafficDriver(AutopilotDriver):
 
     def for_cars(self, cars, field):
         d = super().for_cars(cars, field)
-        d.idm = IDMParams(**{f.name: slice_per_car(getattr(self.idm, f.name), cars, field)
-                             for f in dataclasses.fields(IDMParams)})
+        d.idm, d.mobil = (type(p)(**{f.name: slice_per_car(getattr(p, f.name), cars, field) for f in dataclasses.fields(p)})
+                          for p in (self.idm, self.mobil))
         return d
 
     def start_speeds(self, stage, s, gap, index, route=None) -> np.ndarray:
@@ -227,25 +231,32 @@ class TrafficDriver(AutopilotDriver):
         return np.maximum(speed + (a + self.xi[live]) * RESPONSE, 0.0)
 
 
-def validate_per_car(p: IDMParams) -> IDMParams:
-    """``p`` checked field by field, arrays element by element (one-line errors naming the field)."""
-    for f in dataclasses.fields(IDMParams):
+def model_name(p) -> str:
+    """"IDM" or "MOBIL": the model of a parameter set, for error messages."""
+    return type(p).__name__.removesuffix("Params")
+
+
+def validate_per_car(p):
+    """``p`` (IDMParams or MOBILParams) checked field by field, arrays element by element
+    (one-line errors naming the model and the field)."""
+    for f in dataclasses.fields(p):
         values = np.atleast_1d(np.asarray(getattr(p, f.name), float))
         if values.ndim != 1 or len(values) == 0:
-            raise ValueError(f"IDM {f.name}: a number or a 1-D array of one per car, got shape {values.shape}")
+            raise ValueError(f"{model_name(p)} {f.name}: a number or a 1-D array of one per car, got shape {values.shape}")
         for v in np.unique(values):
-            IDMParams(**{f.name: float(v)}).validate()
+            type(p)(**{f.name: float(v)}).validate()
     return p
 
 
-def per_car(value, n: int, name: str) -> np.ndarray:
-    """(n,) float array of a scalar or per-car parameter."""
-    values = np.asarray(value, float)
-    if values.ndim == 0:
-        return np.full(n, float(values))
-    if values.shape != (n,):
-        raise ValueError(f"IDM {name}: {len(values)} values for {n} cars")
-    return values.copy()
+def per_car_table(p, n: int) -> dict[str, np.ndarray]:
+    """{field: (n,) float array} of a parameter set whose fields are scalars or one value per car."""
+    out = {}
+    for f in dataclasses.fields(p):
+        values = np.asarray(getattr(p, f.name), float)
+        if values.ndim != 0 and values.shape != (n,):
+            raise ValueError(f"{model_name(p)} {f.name}: {len(values)} values for {n} cars")
+        out[f.name] = np.full(n, float(values)) if values.ndim == 0 else values.copy()
+    return out
 
 
 def per_car_at(value, index: np.ndarray):
@@ -260,5 +271,5 @@ def slice_per_car(value, cars: range, field: int):
     if values.ndim == 0:
         return value
     if values.shape != (field,):
-        raise ValueError(f"IDM: {len(values)} values for a field of {field} cars")
+        raise ValueError(f"{len(values)} values of a per-car parameter for a field of {field} cars")
     return values[cars.start:cars.stop]

@@ -15,9 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from .route import CHUNK, PROJECT_WINDOW, TRACK_WINDOW, Route
+from .route import PROJECT_WINDOW, TRACK_WINDOW, Route
 
 FINISH_RUNOFF = 100.0  # [m] road after an open route's flying finish, to stop in
+CHUNK = 1 << 16  # candidate (car, segment) pairs per batch of project_within: its temporaries stay in cache
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
