@@ -187,3 +187,38 @@ def test_a_network_recording_has_its_roads_and_lights(tmp_path):
         state = lights.state(t)[0]
         want = [int.from_bytes(bytes([*LIGHT_COLORS[s], 255]), "big") for s in np.repeat(state, 2)]  # RGBA
         assert list(c) == want
+
+
+def test_routes_given_from_python_put_each_car_on_its_own_route(tmp_path):
+    """run(routes=...): each car drives the route it is given (by name or index), starting on a
+    slot of that route (on its path, in a lane), no two cars on one slot; bad routes are refused
+    with the route named, before anything is written."""
+    stage = bs.Stage.load(STAGES / "t_junction.toml")
+    names = [r.name for r in stage.network.routes]
+    wanted = [names[k % 3] if k % 2 else k % 4 for k in range(24)]  # names and indices mixed
+    index = np.array([names.index(r) if isinstance(r, str) else r for r in wanted])
+    path = tmp_path / "t.parquet"
+    run(stage, [bs.CarSpec.preset("family")] * len(wanted), seconds=0.5, driver=TrafficDriver(), routes=wanted,
+        trajectory=path, trajectory_hz=10.0, stop_when_finished=False)
+    t = pq.read_table(path).to_pydict()
+    first = np.array(t["time"]) == min(t["time"])
+    car, route = np.array(t["car"])[first], np.array(t["route"])[first]
+    np.testing.assert_array_equal(route[np.argsort(car)], index)
+    assert (np.abs(np.array(t["lateral"])[first]) < stage.paths.width[route] / 2).all()
+    x, y = np.array(t["x"])[first], np.array(t["y"])[first]
+    apart = np.hypot(x[:, None] - x[None, :], y[:, None] - y[None, :]) + 1e9 * np.eye(len(x))
+    assert apart.min() > 3.0  # not on one slot: in neighbouring lanes at least (3.5 m apart, staggered)
+    assert not np.array(t["in_contact"]).any()
+    out = tmp_path / "never.json"
+    for routes, match in (([0, "nowhere"], r"routes\[1\]='nowhere': stage t_junction has no such route"),
+                          ([0, 9], r"routes\[1\]=9"), ([0, 1, 2], "3 given for a field of 2 cars")):
+        with pytest.raises(ValueError, match=match):
+            run(stage, [bs.CarSpec.preset("family")] * 2, seconds=0.5, driver=TrafficDriver(), routes=routes,
+                summary=out)
+        assert not out.exists()
+    with pytest.raises(ValueError, match="routes: 40 cars drive route .east., whose lanes have"):
+        run(stage, [bs.CarSpec.preset("family")] * 40, seconds=0.5, driver=TrafficDriver(), routes=["east"] * 40,
+            density=40.0)
+    with pytest.raises(ValueError, match="routes: stage ring_road is one road"):
+        run(bs.Stage.load("ring_road"), [bs.CarSpec.preset("family")] * 2, seconds=0.5, driver=TrafficDriver(),
+            routes=[0, 0])

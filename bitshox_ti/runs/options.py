@@ -54,6 +54,7 @@ class RunOptions:
     collisions: bool = True  # car-to-car contact (a resumed run keeps its checkpoint's)
     start: str | None = None  # "grid" | "spread": the stage's start, or another (Stage.with_start)
     density: float | None = None  # [cars/km/lane] a spread start's density (None: even over the road)
+    routes: Sequence[str | int] | None = None  # on a road network, each car's route: name or index (None: drawn)
     trajectory: str | Path | None = None  # the trajectories to write (.parquet, runs/trajectory.py)
     trajectory_hz: float = 1.0  # [Hz] trajectory samples per simulated second, at most the control rate
 

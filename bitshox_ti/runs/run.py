@@ -64,6 +64,9 @@ def run(stage, specs: Sequence[CarSpec] | None, options: RunOptions | None = Non
     with ``resume`` or ``checkpoint_every``. ``recording_id``: the recording's Rerun recording id
     (default for an unsharded run: a random one).
 
+    ``routes``: on a road network, each car's route, a name or an index of the stage's routes, one
+    per car of the field (``Stage.with_routes``; default: each car the route of its start slot).
+
     ``collisions``: car-to-car contact (``Fleet(collisions=...)``, default on); the contacts each
     step call begins are counted in the outcomes (each car's ``collisions`` and
     ``max_collision_speed_mps``, the run's ``aggregates.collisions``) and go to the recording."""
@@ -89,6 +92,8 @@ class Run:
     def __init__(self, stage, specs: Sequence[CarSpec] | None, opts: RunOptions):
         if opts.start is not None or opts.density is not None:
             stage = stage.with_start(opts.start, opts.density)
+        if opts.routes is not None:
+            stage = stage.with_routes(opts.routes)
         self.stage, self.opts = stage, opts
         specs = None if specs is None else list(specs)
         self.shard = opts.field_shard(specs)

@@ -32,9 +32,12 @@ class Slots:
     s: np.ndarray  # (K,) [m] its position along that route's path
     lateral: np.ndarray  # (K,) [m] its lane's offset from the path, + left
     lane_width: np.ndarray  # (K,) [m]
+    # With slots(..., every_route=True): every route through each slot, as P (slot, route) pairs.
+    pair_slot: np.ndarray | None = None  # (P,) int, sorted
+    pair_route: np.ndarray | None = None  # (P,) int
+    pair_s: np.ndarray | None = None  # (P,) [m] the slot's position along that route's path
 
 
-@functools.lru_cache(maxsize=4)
 def _covers(network: Network) -> dict[tuple[int, int], list[tuple[int, int, float, float]]]:
     """{(road, direction): [(route, leg, u_from, u_to)]}: the stretches of each carriageway a route
     drives before its finish, u [m] along the road in the direction of travel from its start."""
@@ -74,49 +77,102 @@ def _clear_of_junctions(network: Network, road: int, direction: int, u: np.ndarr
     return (np.abs(u[:, None] - at[None, :]) > reach[None, :]).all(axis=1)
 
 
-def slots(network: Network, spacing: float, seed: int) -> Slots:
-    """Every slot of the network at ``spacing`` [m] in each lane (module docstring)."""
-    parts = []
+def slots(network: Network, spacing: float, seed: int, every_route: bool = False) -> Slots:
+    """Every slot of the network at ``spacing`` [m] in each lane (module docstring); with
+    ``every_route`` also every route through each (``Slots.pair_*``, for ``assign_routes``)."""
     weights = np.array([r.weight for r in network.routes])
-    serial = 0
+    parts, serial = [], 0
     for (r, d), covers in sorted(_covers(network).items()):
-        road = network.roads[r]
-        lanes, length = road.lanes, road.route.length
-        k = np.arange(int(length // spacing) + 1)
-        lane = np.repeat(np.arange(lanes), len(k))
-        u = np.tile(k, lanes) * spacing + (lane + 0.5) / lanes * spacing
-        keep = (u <= length) & _clear_of_junctions(network, r, d, u)
-        u, lane = u[keep], lane[keep]
-        ids = serial + np.flatnonzero(keep)
-        serial += len(keep)
-        lo, hi = np.array([c[2] for c in covers]), np.array([c[3] for c in covers])
-        cover = (u[:, None] >= lo[None, :]) & (u[:, None] <= hi[None, :])
-        w = cover * weights[[c[0] for c in covers]][None, :]
-        total = w.sum(axis=1)
-        draw = rng.uniform(seed, ROUTE_STREAM, ids) * total
-        pick = np.argmax(np.cumsum(w, axis=1) > draw[:, None], axis=1)
-        driven = total > 0
-        u, lane, pick = u[driven], lane[driven], pick[driven]
-        s = np.zeros(len(u))
-        for c, (ri, leg, _, _) in enumerate(covers):
-            on = pick == c
-            if on.any():
-                path = network.routes[ri]
-                samples = path.leg_of_sample == leg
-                along = path.road_s[samples] if d > 0 else length - path.road_s[samples]
-                order = np.argsort(along, kind="stable")  # a closed route's first leg has its corner at the end
-                s[on] = np.interp(u[on], along[order], path.path.s[samples][order])
-        lateral = road.carriageway / 2 - (lane + 0.5) * road.lane_width
-        route = np.array([covers[c][0] for c in pick], np.int64).reshape(-1)
-        parts.append((u, r, d, lane, route, s, lateral, np.full(len(u), road.lane_width)))
+        part, serial = _carriageway_slots(network, r, d, covers, spacing, seed, serial, weights, every_route)
+        parts.append(part)
     if not parts:
         return Slots(*(np.zeros(0) for _ in range(4)))
-    u = np.concatenate([p[0] for p in parts])
-    keys = np.concatenate([np.full(len(p[0]), k) for k, p in enumerate(parts)])
-    lane = np.concatenate([p[3] for p in parts])
-    order = np.lexsort((lane, keys, u))
-    cat = lambda j: np.concatenate([p[j] for p in parts])[order]  # noqa: E731
-    return Slots(cat(4).astype(np.int64), cat(5), cat(6), cat(7))
+    cat = lambda name: np.concatenate([p[name] for p in parts])  # noqa: E731
+    keys = np.concatenate([np.full(len(p["u"]), k) for k, p in enumerate(parts)])
+    order = np.lexsort((cat("lane"), keys, cat("u")))
+    out = Slots(cat("route")[order].astype(np.int64), cat("s")[order], cat("lateral")[order], cat("lane_width")[order])
+    if not every_route:
+        return out
+    offset = np.cumsum([0] + [len(p["u"]) for p in parts])[:-1]
+    rank = np.empty(len(order), np.int64)
+    rank[order] = np.arange(len(order))  # each slot's place in the fill order
+    slot = rank[np.concatenate([p["pair_slot"] + o for p, o in zip(parts, offset)])]
+    route, s = cat("pair_route"), cat("pair_s")
+    by = np.lexsort((route, slot))
+    slot, route, s = slot[by], route[by], s[by]
+    first = np.ones(len(slot), bool)  # a route through a slot twice (two legs on one road): its first
+    first[1:] = (slot[1:] != slot[:-1]) | (route[1:] != route[:-1])
+    return dataclasses.replace(out, pair_slot=slot[first], pair_route=route[first], pair_s=s[first])
+
+
+def _carriageway_slots(network, r, d, covers, spacing, seed, serial, weights, every_route):
+    """One carriageway's slots (a dict of arrays) and the next slot serial number (the route draws'
+    keys)."""
+    road = network.roads[r]
+    lanes, length = road.lanes, road.route.length
+    k = np.arange(int(length // spacing) + 1)
+    lane = np.repeat(np.arange(lanes), len(k))
+    u = np.tile(k, lanes) * spacing + (lane + 0.5) / lanes * spacing
+    keep = (u <= length) & _clear_of_junctions(network, r, d, u)
+    u, lane = u[keep], lane[keep]
+    ids = serial + np.flatnonzero(keep)
+    lo, hi = np.array([c[2] for c in covers]), np.array([c[3] for c in covers])
+    cover = (u[:, None] >= lo[None, :]) & (u[:, None] <= hi[None, :])
+    w = cover * weights[[c[0] for c in covers]][None, :]
+    total = w.sum(axis=1)
+    draw = rng.uniform(seed, ROUTE_STREAM, ids) * total
+    pick = np.argmax(np.cumsum(w, axis=1) > draw[:, None], axis=1)
+    driven = total > 0
+    u, lane, pick, cover = u[driven], lane[driven], pick[driven], cover[driven]
+    s = np.zeros(len(u))
+    pairs = ([], [], [])
+    for c, (ri, leg, _, _) in enumerate(covers):
+        on = np.flatnonzero(cover[:, c] if every_route else pick == c)
+        if len(on):
+            at = _along_route(network.routes[ri], leg, d, length, u[on])
+            mine = pick[on] == c
+            s[on[mine]] = at[mine]
+            for acc, values in zip(pairs, (on, np.full(len(on), ri), at)):
+                acc.append(values)
+    part = {"u": u, "lane": lane, "route": np.array([covers[c][0] for c in pick], np.int64).reshape(-1), "s": s,
+            "lateral": road.carriageway / 2 - (lane + 0.5) * road.lane_width,
+            "lane_width": np.full(len(u), road.lane_width)}
+    if every_route:
+        part.update(zip(("pair_slot", "pair_route", "pair_s"),
+                        (np.concatenate(a) if a else np.zeros(0) for a in pairs)))
+    return part, serial + len(keep)
+
+
+def _along_route(route, leg, direction: int, length: float, u: np.ndarray) -> np.ndarray:
+    """[m] positions u along a carriageway (from its start, in the direction of travel) as
+    positions along the path of ``route``, on its leg ``leg``."""
+    samples = route.leg_of_sample == leg
+    along = route.road_s[samples] if direction > 0 else length - route.road_s[samples]
+    order = np.argsort(along, kind="stable")  # a closed route's first leg has its corner at the end
+    return np.interp(u, along[order], route.path.s[samples][order])
+
+
+def assign_routes(sl: Slots, wanted: np.ndarray, names: list[str], spacing: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(route, s, lateral) (n,) of cars whose routes are given (``wanted`` (n,), route indices):
+    each route's cars on the slots it drives (``slots(..., every_route=True)``), spread evenly over
+    those still free, the routes with the fewest free slots per car first. ValueError, naming the
+    route, if its lanes do not hold its cars at ``spacing``."""
+    n = len(wanted)
+    route, s, lateral = np.zeros(n, np.int64), np.zeros(n), np.zeros(n)
+    taken = np.zeros(len(sl.route), bool)
+    counts = np.bincount(wanted, minlength=len(names))
+    through = {r: np.flatnonzero(sl.pair_route == r) for r in np.flatnonzero(counts)}
+    for r in sorted(through, key=lambda r: (len(through[r]) / counts[r], r)):
+        pairs = through[r][~taken[sl.pair_slot[through[r]]]]
+        cars = np.flatnonzero(wanted == r)
+        if len(pairs) < len(cars):
+            raise ValueError(f"routes: {len(cars)} cars drive route {names[r]!r}, whose lanes have {len(pairs)} "
+                             f"free slots {spacing:.1f} m apart; give it fewer cars (or, at a density, a higher one)")
+        pick = pairs[(np.arange(len(cars)) * len(pairs)) // len(cars)]
+        taken[sl.pair_slot[pick]] = True
+        route[cars], s[cars], lateral[cars] = r, sl.pair_s[pick], sl.lateral[sl.pair_slot[pick]]
+    return route, s, lateral
 
 
 def driven_lane_length(network: Network) -> float:

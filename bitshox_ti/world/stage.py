@@ -125,7 +125,7 @@ from .build import (
 from .checks import REQUIRED, Schema, as_is, boolean, integer, number, pair, read, read_kind, show, surface, text, where
 from .network import Network
 from .paths import FINISH_RUNOFF, Carriageways, Paths
-from .placement import driven_lane_length, slots
+from .placement import assign_routes, driven_lane_length, slots
 from .route import Route
 
 START_FIELD_SHARE = 0.25  # the start field takes at most this share of the route
@@ -235,6 +235,7 @@ class Stage:
     spawn_lanes: int  # 1 for "queue"
     spawn_density: float | None = None  # [cars/km/lane] a spread start's density (None: even over the road)
     network: Network | None = None  # the roads, junctions and routes (None: the route as a one-road network)
+    spawn_routes: tuple[int, ...] | None = None  # each car's route (indices into network.routes; None: drawn)
 
     def __post_init__(self) -> None:
         if self.network is None:
@@ -344,6 +345,28 @@ class Stage:
             layout = "grid"
         return dataclasses.replace(self, spawn_layout=layout, spawn_density=None if density is None else float(density))
 
+    def with_routes(self, routes) -> "Stage":
+        """This road network with each car's route given (``run(..., routes=[...])``): one per car
+        of the field, each a route's name (its [[routes]] name) or index. A spread start puts each
+        car on a slot its route drives (``placement.assign_routes``). ValueError naming the first
+        route that is not the stage's."""
+        if not self.is_network:
+            raise ValueError(f"routes: stage {self.name} is one road; routes are for road networks ([[roads]])")
+        names = [r.name for r in self.network.routes]
+        index = {name: i for i, name in enumerate(names)}
+        out = []
+        for k, r in enumerate(routes):
+            if isinstance(r, str) and r in index:
+                out.append(index[r])
+            elif isinstance(r, (int, np.integer)) and not isinstance(r, bool) and 0 <= r < len(names):
+                out.append(int(r))
+            else:
+                close = difflib.get_close_matches(str(r), names, n=3)
+                hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
+                raise ValueError(f"routes[{k}]={r!r}: stage {self.name} has no such route (a [[routes]] name or an "
+                                 f"index 0..{len(names) - 1}){hint}")
+        return dataclasses.replace(self, spawn_routes=tuple(out))
+
     def start_s(self, n: int) -> float:
         """[m] arc length of the start line for a field of n cars (see the module docstring)."""
         if self.spawn_layout == "spread" or self.route.closed:
@@ -446,14 +469,33 @@ class Stage:
     def network_start(self, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(route, s, lateral) (n,) of a network's spread start: its slots (world/placement.py) at
         ``lane_spacing(n)``, a field at a density filling them in order (each road from its start),
-        an even field spread over all of them."""
+        an even field spread over all of them; with routes given (``with_routes``), each car on a
+        slot of its own route."""
         cache = self.__dict__.setdefault("_starts", {})
+        if (n, seed) not in cache and self.spawn_routes is not None:
+            if len(self.spawn_routes) != n:
+                raise ValueError(f"routes: {len(self.spawn_routes)} given for a field of {n} cars (one per car)")
+            cache[(n, seed)] = self._routes_start(n, seed)
         if (n, seed) not in cache:
             spacing = self.lane_spacing(n)
             sl = slots(self.network, spacing, seed)
             pick = np.arange(n) if self.spawn_density is not None else (np.arange(n) * len(sl.route)) // max(n, 1)
             cache[(n, seed)] = (sl.route[pick], sl.s[pick], sl.lateral[pick])
         return cache[(n, seed)]
+
+    def _routes_start(self, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """network_start with each car's route given: the field's spacing, or, without a density,
+        closer (down to [spawn] spacing) until every route's lanes hold its cars."""
+        names = [r.name for r in self.network.routes]
+        wanted = np.asarray(self.spawn_routes, np.int64)
+        spacing = self.lane_spacing(n)
+        while True:
+            try:
+                return assign_routes(slots(self.network, spacing, seed, every_route=True), wanted, names, spacing)
+            except ValueError:
+                if self.spawn_density is not None or spacing <= self.spawn_spacing:
+                    raise
+                spacing = max(0.9 * spacing, self.spawn_spacing)
 
     def _field(self, n: int, lane: np.ndarray) -> np.ndarray:
         """Arc lengths of a grid or queue of n cars behind the start line."""
