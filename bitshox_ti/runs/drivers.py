@@ -22,6 +22,7 @@ import numpy as np
 from ..base import quat, rng
 from ..base.files import open_data_file, read_npz, write_atomic
 from ..fleet import Fleet, FleetState
+from ..kernels.preview import allowed_speed
 from ..model.surfaces import FRICTION, MAGIC_FORMULA, magic_formula_peak
 from ..world.paths import PathTracker, finish_s, stage_paths
 
@@ -399,11 +400,8 @@ class AutopilotDriver(Driver):
         a_lat = self.A_LAT * grip * pace
         a_brake = self.A_BRAKE * grip * pace
         preview = speed**2 / (2 * a_brake) + lookahead + 10.0
-        d = preview[:, None] * np.linspace(0.0, 1.0, self.PREVIEW)[None, :]
-        kappa, limit = paths.sample_ahead((paths.curvature, paths.speed_limit), route, s, d)
-        kappa = np.abs(kappa)
-        v_corner = np.minimum(np.sqrt(a_lat[:, None] / np.maximum(kappa, 1e-6)), limit)
-        v_allowed = np.sqrt(v_corner**2 + 2 * a_brake[:, None] * d).min(axis=1)
+        v_allowed = allowed_speed(paths.kernel_tables(), route, s, preview, a_lat, a_brake,
+                                  np.linspace(0.0, 1.0, self.PREVIEW))
         if not self.closed.all():  # an open route ends: be able to stop before its end
             end = np.sqrt(2 * a_brake * np.maximum(self.route_length[live] - s - 5.0, 0.0))
             v_allowed = np.where(self.closed[live], v_allowed, np.minimum(v_allowed, end))

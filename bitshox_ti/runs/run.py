@@ -220,8 +220,9 @@ class Run:
         cleanly."""
         fleet, opts, recording = self.fleet, self.opts, self.recording
         per_control = max(1, round(1.0 / (self.driver.control_hz * fleet.dt)))
-        per_frame = max(1, round(1.0 / (opts.record_hz * fleet.dt)))
         total = int(math.ceil(opts.seconds / fleet.dt - 1e-9))
+        # Launches end at control steps and, only with a recording, at its frames.
+        per_frame = max(1, round(1.0 / (opts.record_hz * fleet.dt))) if recording is not None else total + 1
         next_checkpoint = (fleet.time + opts.checkpoint_every) if opts.checkpoint and opts.checkpoint_every else math.inf
         wall0 = time.perf_counter()
         last_progress = 0.0

@@ -51,6 +51,17 @@ class Paths:
         self.seg_vec = self.points[nxt] - self.points
         self.seg_len = np.hypot(self.seg_vec[:, 0], self.seg_vec[:, 1])
 
+    def kernel_tables(self) -> tuple[np.ndarray, ...]:
+        """The arrays a path kernel reads (``kernels.preview``), contiguous float64 / int64, made
+        once: per route first, segments, length, closed, per_metre, base; per sample global_s, s,
+        seg_len, next, curvature, speed_limit."""
+        if getattr(self, "_kernel_tables", None) is None:
+            f64, i64 = (lambda a: np.ascontiguousarray(a, np.float64)), (lambda a: np.ascontiguousarray(a, np.int64))
+            self._kernel_tables = (i64(self.first), i64(self.segments), f64(self.length), i64(self.closed),
+                                   f64(self.per_metre), f64(self.base), f64(self.global_s), f64(self.s),
+                                   f64(self.seg_len), i64(self.next), f64(self.curvature), f64(self.speed_limit))
+        return self._kernel_tables
+
     def locate(self, route: np.ndarray, s: Any) -> tuple[np.ndarray, np.ndarray]:
         """(global segment index, fraction along it) of positions s (n,) on routes ``route`` (n,),
         wrapped (closed routes) or clamped (open ones), as ``Route.locate``."""

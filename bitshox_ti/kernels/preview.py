@@ -1,0 +1,123 @@
+"""The autopilot's look down the road as one Taichi kernel: the highest speed from which each car
+can still slow to every corner ahead (``allowed_speed``), over the routes of ``world.paths.Paths``.
+
+Per car and preview point k (distance d_k ahead along its route): the road's curvature κ and speed
+limit there, interpolated between the route's samples as ``Paths.sample`` does, the corner speed
+v_c = min(√(a_lat / max(|κ|, 10⁻⁶)), limit), and the speed from which braking at a_brake reaches
+v_c in d_k, √(v_c² + 2·a_brake·d_k); the car's allowed speed is the least of them. NumPy's version
+(``Paths.sample_ahead`` and the driver's arithmetic) gathers each of the preview's points from the
+fleet-wide arrays ~20 times; here one thread walks each car's points, in float64 with the same
+operations in the same order (no fast math), so the result is NumPy's to the bit
+(tests/test_preview.py). Each car is computed alone: the same whatever the thread count.
+"""
+
+
+import numpy as np
+import taichi as ti
+
+from .launch import kernel_once, launch
+
+D1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
+L1 = ti.types.ndarray(dtype=ti.i64, ndim=1)
+MIN_CURVATURE = 1e-6  # [1/m] below this a road counts as straight (the corner speed's denominator)
+
+
+@ti.func
+def fmod_positive(a: ti.f64, b: ti.f64) -> ti.f64:
+    """C fmod(a, b) for finite a ≥ 0, b > 0, exactly: the largest b·2^k ≤ a taken off while a ≥ b
+    (b·2^k is exact, and so is each subtraction, by Sterbenz's lemma: a/2 < b·2^k ≤ a)."""
+    while a >= b:
+        m = b
+        while m * 2.0 <= a:
+            m *= 2.0
+        a -= m
+    return a
+
+
+@ti.func
+def np_mod(a: ti.f64, b: ti.f64) -> ti.f64:
+    """NumPy's float np.mod(a, b) for finite a and b > 0: fmod, then + b where it is negative
+    (as NumPy's npy_divmod computes it), +0 for a zero."""
+    m = ti.f64(0.0)
+    if a >= 0.0:
+        m = fmod_positive(a, b)
+    else:
+        m = -fmod_positive(-a, b)
+        if m != 0.0:
+            m += b
+    if m == 0.0:
+        m = 0.0
+    return m
+
+
+@ti.func
+def segment_of(first: ti.i64, last: ti.i64, base: ti.f64, per_metre: ti.f64, s: ti.f64, global_s: ti.template()
+               ) -> ti.i64:
+    """``Paths.segment_of`` for one finite s in [0, length]: from the spacing's guess, stepped to
+    the last sample at or before base + s, within [first, last]."""
+    q = base + s
+    i = ti.min(ti.max(first + ti.cast(s * per_metre, ti.i64), first), last)
+    moving = True
+    while moving:
+        moving = False
+        if i > first and global_s[i] > q:
+            i -= 1
+            moving = True
+        elif i < last and global_s[i + 1] <= q:
+            i += 1
+            moving = True
+    return i
+
+
+@ti.func
+def interpolate(f0: ti.f64, f1: ti.f64, t: ti.f64) -> ti.f64:
+    """``world.paths.interpolate``: linear, a sample's value exactly at t = 0 or 1 or where both
+    are equal (an infinite limit stays infinite)."""
+    out = (1.0 - t) * f0 + t * f1
+    if f0 == f1 or t <= 0.0:
+        out = f0
+    elif t >= 1.0:
+        out = f1
+    return out
+
+
+def _allowed_kernel():
+    @ti.kernel
+    def allowed(first: L1, segments: L1, length: D1, closed: L1, per_metre: D1, base: D1,
+                global_s: D1, sample_s: D1, seg_len: D1, nxt: L1, curvature: D1, limit: D1,
+                route: L1, s: D1, preview: D1, a_lat: D1, a_brake: D1, fractions: D1, min_curvature: ti.f64,
+                out: D1):
+        for i in range(route.shape[0]):
+            r = route[i]
+            lo, hi = first[r], first[r] + segments[r] - 1
+            best = ti.f64(np.inf)
+            for k in range(fractions.shape[0]):
+                d = preview[i] * fractions[k]
+                at = s[i] + d
+                if closed[r] != 0:
+                    at = np_mod(at, length[r])
+                else:
+                    at = ti.min(ti.max(at, 0.0), length[r])
+                j = segment_of(lo, hi, base[r], per_metre[r], at, global_s)
+                t = ti.min(ti.max((at - sample_s[j]) / seg_len[j], 0.0), 1.0)
+                kappa = ti.abs(interpolate(curvature[j], curvature[nxt[j]], t))
+                cap = interpolate(limit[j], limit[nxt[j]], t)
+                v_corner = ti.min(ti.sqrt(a_lat[i] / ti.max(kappa, min_curvature)), cap)
+                best = ti.min(best, ti.sqrt(v_corner * v_corner + 2.0 * a_brake[i] * d))
+            out[i] = best
+
+    return allowed
+
+
+def allowed_speed(tables: tuple, route: np.ndarray, s: np.ndarray, preview: np.ndarray, a_lat: np.ndarray,
+                  a_brake: np.ndarray, fractions: np.ndarray) -> np.ndarray:
+    """(n,) [m/s] each car's allowed speed (module docstring): cars on routes ``route`` at
+    positions s [m] (finite), looking ``preview`` [m] ahead at the points preview × ``fractions``
+    (k,), cornering at a_lat and braking at a_brake [m/s²]. ``tables``: the routes' arrays
+    (``world.paths.Paths.kernel_tables``)."""
+    f64 = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
+    out = np.empty(len(route))
+    if len(route):
+        launch(kernel_once(_allowed_kernel), *tables, np.ascontiguousarray(route, np.int64), f64(s), f64(preview),
+               f64(a_lat), f64(a_brake), f64(fractions), MIN_CURVATURE, out)
+    return out
