@@ -16,38 +16,11 @@ import numpy as np
 import taichi as ti
 
 from .launch import kernel_once, launch
+from .numpy_ops import np_mod
 
 D1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 L1 = ti.types.ndarray(dtype=ti.i64, ndim=1)
 MIN_CURVATURE = 1e-6  # [1/m] below this a road counts as straight (the corner speed's denominator)
-
-
-@ti.func
-def fmod_positive(a: ti.f64, b: ti.f64) -> ti.f64:
-    """C fmod(a, b) for finite a ≥ 0, b > 0, exactly: the largest b·2^k ≤ a taken off while a ≥ b
-    (b·2^k is exact, and so is each subtraction, by Sterbenz's lemma: a/2 < b·2^k ≤ a)."""
-    while a >= b:
-        m = b
-        while m * 2.0 <= a:
-            m *= 2.0
-        a -= m
-    return a
-
-
-@ti.func
-def np_mod(a: ti.f64, b: ti.f64) -> ti.f64:
-    """NumPy's float np.mod(a, b) for finite a and b > 0: fmod, then + b where it is negative
-    (as NumPy's npy_divmod computes it), +0 for a zero."""
-    m = ti.f64(0.0)
-    if a >= 0.0:
-        m = fmod_positive(a, b)
-    else:
-        m = -fmod_positive(-a, b)
-        if m != 0.0:
-            m += b
-    if m == 0.0:
-        m = 0.0
-    return m
 
 
 @ti.func

@@ -22,6 +22,7 @@ import numpy as np
 from ..base import quat, rng
 from ..base.files import open_data_file, read_npz, write_atomic
 from ..fleet import Fleet, FleetState
+from ..kernels import queues as queue_kernel
 from ..kernels.preview import allowed_speed
 from ..model.surfaces import FRICTION, MAGIC_FORMULA, magic_formula_peak
 from ..world.paths import PathTracker, finish_s, stage_paths
@@ -462,49 +463,33 @@ class AutopilotDriver(Driver):
 
     def leaders(self, query, progress, lateral, blocking, queues=None):
         """(ahead, gap) for the cars ``query`` (indices): the nearest blocking car ahead in its lane
-        (among the next few cars along the route, the first whose body overlaps it sideways) and
-        the gap to it, bumper to bumper [m] (np.inf and any index where there is none).
-        progress, lateral, blocking: (n,), every car; ``queues``: (key, position, period) of every
-        car, if not ``queues(progress)`` (e.g. positions flipped, to find the cars behind)."""
+        (among the next FOLLOW_CANDIDATES cars of its queue, the first whose body overlaps it
+        sideways: ``sideways``) and the gap to it, bumper to bumper [m] (np.inf and any index where
+        there is none), by the kernel of ``kernels.queues``. progress, lateral, blocking: (n,),
+        every car; ``queues``: (key, position, period) of every car, if not ``queues(progress)``
+        (e.g. positions flipped, to find the cars behind)."""
         key, pos, period = self.queues(progress) if queues is None else queues
-        idx = self.queue_order(key, pos, blocking)
-        if len(idx) == 0:
-            return np.zeros(len(query), int), np.full(len(query), np.inf)
-        # One sorted array of queue·span + position: each query's first car ahead in its own queue.
-        span = float(np.max(pos[idx], initial=0.0)) + float(np.max(pos[query], initial=0.0)) + 1.0
-        order = key[idx] * span + pos[idx]
-        first = np.searchsorted(key[idx], key[query], side="left")
-        size = np.searchsorted(key[idx], key[query], side="right") - first
-        k = np.searchsorted(order, key[query] * span + pos[query], side="right")[:, None] + \
-            np.arange(self.FOLLOW_CANDIDATES)[None, :]
-        wrap = np.isfinite(period[query])[:, None]
-        slot = np.where(wrap, first[:, None] + (k - first[:, None]) % np.maximum(size, 1)[:, None],
-                        np.minimum(k, first[:, None] + size[:, None] - 1))
-        cand = idx[np.clip(slot, 0, len(idx) - 1)]
-        ahead_open = (k < (first + size)[:, None]) & (size > 0)[:, None]
-        with np.errstate(invalid="ignore"):  # inf periods of open queues: their np.mod is not used
-            gap = np.where(wrap, np.mod(pos[cand] - pos[query, None], period[query, None]),
-                           np.where(ahead_open, pos[cand] - pos[query, None], np.inf))
-        gap = np.where((key[cand] == key[query, None]) & (size > 0)[:, None], gap, np.inf)
-        gap = np.where(self.side_by_side(cand, query, lateral) & (cand != query[:, None]), gap, np.inf)
-        j = np.argmin(gap, axis=1)
-        rows = np.arange(len(query))
-        ahead = cand[rows, j]
-        return ahead, gap[rows, j] - 0.5 * (self.length[query] + self.length[ahead])
+        mode, target, margin = self.sideways(lateral)
+        return queue_kernel.leaders(self.queue_order(key, pos, blocking), key, pos, period, lateral, target,
+                                    self.width, self.length, query, mode, margin, self.FOLLOW_CANDIDATES)
 
-    def queue_order(self, key, pos, blocking) -> np.ndarray:
-        """The ``blocking`` cars' indices by queue ``key``, then along it by ``pos`` (a stable
-        sort), kept for the last few (key, pos) arrays: a control step asks for the same order many
-        times (the car-following, MOBIL's searches ahead and behind in each lane)."""
+    def sideways(self, lateral) -> tuple[int, np.ndarray, float]:
+        """How the leader search tells that a car ahead is in a car's lane (``kernels.queues``):
+        their offsets closer than half their widths + 0.3 m (OVERLAP)."""
+        return queue_kernel.OVERLAP, lateral, 0.3
+
+    def queue_order(self, key, pos, blocking) -> queue_kernel.SortedQueues:
+        """The ``blocking`` cars sorted by queue ``key``, then along it by ``pos`` (a stable sort),
+        kept for the last few (key, pos) arrays: a control step asks for the same order many times
+        (the car-following, MOBIL's searches ahead and behind in each lane)."""
         cache = self.__dict__.setdefault("_queue_orders", [])
-        for k, p, b, idx in cache:
+        for k, p, b, order in cache:
             if k is key and p is pos and np.array_equal(b, blocking):
-                return idx
-        idx = np.flatnonzero(blocking)
-        idx = idx[np.lexsort((pos[idx], key[idx]))]
-        cache.insert(0, (key, pos, blocking.copy(), idx))
+                return order
+        order = queue_kernel.SortedQueues(key, pos, blocking)
+        cache.insert(0, (key, pos, blocking.copy(), order))
         del cache[QUEUE_ORDERS:]
-        return idx
+        return order
 
     def on_roads(self, progress) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """On a road network, (carriageway key, position, period, leg) of every car at route
@@ -513,11 +498,6 @@ class AutopilotDriver(Driver):
         if progress is self.tracker.progress:
             return self.tracker.on_roads(self.carriageways)
         return self.carriageways.position(self.car_route, progress)
-
-    def side_by_side(self, cand, query, lateral) -> np.ndarray:
-        """(q, k) bool: whether each candidate car overlaps its query car sideways (so one is in the
-        other's lane): their offsets closer than half their widths + 0.3 m."""
-        return np.abs(lateral[cand] - lateral[query, None]) < 0.5 * (self.width[cand] + self.width[query, None]) + 0.3
 
     def queues(self, progress) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(key, position, period) per car: cars with one key queue on one carriageway, ordered by

@@ -31,6 +31,7 @@ import dataclasses
 import numpy as np
 
 from ..base import quat, rng
+from ..kernels.queues import SPAN
 from .drivers import DEFAULT_CONTROL_HZ, AutopilotDriver
 from .idm import IDMParams, MOBILParams, equilibrium_speed, idm_acceleration
 from .junctions import JunctionRules
@@ -187,17 +188,14 @@ class TrafficDriver(AutopilotDriver):
             v = np.minimum(v, np.sqrt(2.0 * p.comfort_decel * np.maximum(line, 0.0)))
         return v
 
-    def side_by_side(self, cand, query, lateral) -> np.ndarray:
+    def sideways(self, lateral):
         """The autopilot's test, but on a network a car changing lane takes both lanes: from its
         offset to its new lane's (``lane_target``), so the cars in either see it, with SIDE_MARGIN
-        for a car at an angle as it changes (cars in neighbouring lanes, 3.5 m apart, still pass)."""
+        for a car at an angle as it changes (cars in neighbouring lanes, 3.5 m apart, still pass):
+        ``kernels.queues.SPAN``."""
         if self.lane_choice is None:
-            return super().side_by_side(cand, query, lateral)
-        lo = np.minimum(lateral, self.lane_target)[cand] - 0.5 * self.width[cand]
-        hi = np.maximum(lateral, self.lane_target)[cand] + 0.5 * self.width[cand]
-        q = lateral[query, None]
-        half = 0.5 * self.width[query, None] + SIDE_MARGIN
-        return (q + half > lo) & (q - half < hi)
+            return super().sideways(lateral)
+        return SPAN, self.lane_target, SIDE_MARGIN
 
     def pedals(self, v_target, v):
         """The autopilot's pedals, but a car asked to stop stops: the coasting band above the target
