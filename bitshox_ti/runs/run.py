@@ -221,8 +221,9 @@ class Run:
         fleet, opts, recording = self.fleet, self.opts, self.recording
         per_control = max(1, round(1.0 / (self.driver.control_hz * fleet.dt)))
         total = int(math.ceil(opts.seconds / fleet.dt - 1e-9))
-        # Launches end at control steps and, only with a recording, at its frames.
-        per_frame = max(1, round(1.0 / (opts.record_hz * fleet.dt))) if recording is not None else total + 1
+        # Launches end at control steps and frames, recorded or not: the contacts counted begun
+        # depend on where launches end (kernels/contact.py), so a recording does not change them.
+        per_frame = max(1, round(1.0 / (opts.record_hz * fleet.dt)))
         next_checkpoint = (fleet.time + opts.checkpoint_every) if opts.checkpoint and opts.checkpoint_every else math.inf
         wall0 = time.perf_counter()
         last_progress = 0.0
@@ -249,7 +250,7 @@ class Run:
                 if fleet.steps % per_control == 0 or fleet.steps == total:
                     state = self.start.after_control_step(fleet, self.outcomes, recording)
                     self._sample(state)
-                else:
+                elif recording is not None:  # for the frame (the driver's next state is a control step's)
                     state = fleet.state()
                 now = time.perf_counter()
                 if opts.progress is not None and now - last_progress > 0.1:
