@@ -36,11 +36,12 @@ def main() -> None:
     p.add_argument("--driver", choices=("traffic", "autopilot"), default="traffic")
     p.add_argument("--control-hz", type=float, default=10.0)
     p.add_argument("--car", default="rally")
+    p.add_argument("--mix", default=None, help="as bitshox run --mix")
     args = p.parse_args()
     t0 = time.perf_counter()
     stage = bs.Stage.load(args.stage)
     loaded = time.perf_counter() - t0
-    specs, names = fleet_specs(args.cars, [args.car], None)
+    specs, names = fleet_specs(args.cars, [args.car], args.mix)
     driver = (TrafficDriver if args.driver == "traffic" else AutopilotDriver)(control_hz=args.control_hz)
     profile = cProfile.Profile()
     t1 = time.perf_counter()

@@ -4,9 +4,9 @@ cars share places and lanes, query cars inside and outside the blocking set, bot
 
 import numpy as np
 import pytest
+from leaders_reference import leaders as numpy_leaders
 
 from bitshox_ti.kernels import queues, runtime
-from leaders_reference import leaders as numpy_leaders
 
 RNG = np.random.default_rng(5)
 

@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
+from ..kernels.projection import nearest_segments
 from .route import PROJECT_WINDOW, TRACK_WINDOW, Route
 
 FINISH_RUNOFF = 100.0  # [m] road after an open route's flying finish, to stop in
-CHUNK = 1 << 16  # candidate (car, segment) pairs per batch of project_within: its temporaries stay in cache
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
@@ -140,31 +140,25 @@ class Paths:
         return s, lateral, index
 
     def project_within(self, route, x, y, hint, window):
-        """project() around the hints only (``Route.project_within`` per car's route)."""
-        first, segments = self.first[route][:, None], self.segments[route][:, None]
-        local = (hint - self.first[route]).astype(np.int64)[:, None] + np.arange(-window, window + 1)
-        local = np.where(self.closed[route][:, None], np.mod(local, segments), np.clip(local, 0, segments - 1))
-        candidates = first + local
-        step = max(1, CHUNK // candidates.shape[1])
-        index, t, lateral = np.zeros(len(x), dtype=np.int64), np.zeros(len(x)), np.zeros(len(x))
-        start, vec, seg_len = self.points, self.seg_vec, self.seg_len
-        for i in range(0, len(x), step):
-            part = slice(i, i + step)
-            cand = candidates[part]
-            rx, ry = x[part, None] - start[cand, 0], y[part, None] - start[cand, 1]
-            vx, vy = vec[cand, 0], vec[cand, 1]
-            f = np.clip((rx * vx + ry * vy) / seg_len[cand] ** 2, 0.0, 1.0)
-            ox, oy = rx - f * vx, ry - f * vy
-            best = (ox * ox + oy * oy).argmin(axis=1)[:, None]
-            seg = np.take_along_axis(cand, best, 1)[:, 0]
-            ox, oy = np.take_along_axis(ox, best, 1)[:, 0], np.take_along_axis(oy, best, 1)[:, 0]
-            side = vec[seg, 0] * oy - vec[seg, 1] * ox
-            index[part], t[part] = seg, np.take_along_axis(f, best, 1)[:, 0]
-            lateral[part] = np.where(side >= 0.0, 1.0, -1.0) * np.hypot(ox, oy)
-        s = self.s[index] + t * seg_len[index]
+        """project() around the hints only (``Route.project_within`` per car's route), the search
+        in a kernel (``kernels.projection``)."""
+        index, t, ox, oy = nearest_segments(self.projection_tables(), route, x, y, hint, window)
+        side = self.seg_vec[index, 0] * oy - self.seg_vec[index, 1] * ox
+        lateral = np.where(side >= 0.0, 1.0, -1.0) * np.hypot(ox, oy)
+        s = self.s[index] + t * self.seg_len[index]
         length = self.length[route]
         s = np.where(self.closed[route] & (s >= length), s - length, s)
         return s, lateral, index
+
+    def projection_tables(self) -> tuple[np.ndarray, ...]:
+        """The arrays the projection kernel reads (``kernels.projection``), made once: per route
+        first, segments, closed; per sample x, y, the segment's vector and length."""
+        if getattr(self, "_projection_tables", None) is None:
+            f64, i64 = (lambda a: np.ascontiguousarray(a, np.float64)), (lambda a: np.ascontiguousarray(a, np.int64))
+            self._projection_tables = (i64(self.first), i64(self.segments), i64(self.closed), f64(self.points[:, 0]),
+                                       f64(self.points[:, 1]), f64(self.seg_vec[:, 0]), f64(self.seg_vec[:, 1]),
+                                       f64(self.seg_len))
+        return self._projection_tables
 
 
 def interpolate(values: np.ndarray, index: np.ndarray, nxt: np.ndarray, t: np.ndarray) -> np.ndarray:

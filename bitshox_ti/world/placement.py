@@ -77,6 +77,29 @@ def _clear_of_junctions(network: Network, road: int, direction: int, u: np.ndarr
     return (np.abs(u[:, None] - at[None, :]) > reach[None, :]).all(axis=1)
 
 
+def slot_count(network: Network, spacing: float) -> int:
+    """How many slots ``slots(network, spacing, seed)`` has (whatever the seed), without placing
+    them: the lane positions clear of junctions that a route drives."""
+    count = 0
+    for (r, d), covers in _covers(network).items():
+        u, _, _ = _lane_positions(network, r, d, spacing)
+        lo, hi = np.array([c[2] for c in covers]), np.array([c[3] for c in covers])
+        count += int(((u[:, None] >= lo[None, :]) & (u[:, None] <= hi[None, :])).any(axis=1).sum())
+    return count
+
+
+def _lane_positions(network: Network, r: int, d: int, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u, lane) of a carriageway's lane positions ``spacing`` apart (the lanes staggered) clear of
+    its junctions, and the mask of those kept among all of them (for their serial numbers)."""
+    road = network.roads[r]
+    lanes, length = road.lanes, road.route.length
+    k = np.arange(int(length // spacing) + 1)
+    lane = np.repeat(np.arange(lanes), len(k))
+    u = np.tile(k, lanes) * spacing + (lane + 0.5) / lanes * spacing
+    keep = (u <= length) & _clear_of_junctions(network, r, d, u)
+    return u[keep], lane[keep], keep
+
+
 def slots(network: Network, spacing: float, seed: int, every_route: bool = False) -> Slots:
     """Every slot of the network at ``spacing`` [m] in each lane (module docstring); with
     ``every_route`` also every route through each (``Slots.pair_*``, for ``assign_routes``)."""
@@ -109,12 +132,8 @@ def _carriageway_slots(network, r, d, covers, spacing, seed, serial, weights, ev
     """One carriageway's slots (a dict of arrays) and the next slot serial number (the route draws'
     keys)."""
     road = network.roads[r]
-    lanes, length = road.lanes, road.route.length
-    k = np.arange(int(length // spacing) + 1)
-    lane = np.repeat(np.arange(lanes), len(k))
-    u = np.tile(k, lanes) * spacing + (lane + 0.5) / lanes * spacing
-    keep = (u <= length) & _clear_of_junctions(network, r, d, u)
-    u, lane = u[keep], lane[keep]
+    length = road.route.length
+    u, lane, keep = _lane_positions(network, r, d, spacing)
     ids = serial + np.flatnonzero(keep)
     lo, hi = np.array([c[2] for c in covers]), np.array([c[3] for c in covers])
     cover = (u[:, None] >= lo[None, :]) & (u[:, None] <= hi[None, :])

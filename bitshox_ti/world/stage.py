@@ -125,7 +125,7 @@ from .build import (
 from .checks import REQUIRED, Schema, as_is, boolean, integer, number, pair, read, read_kind, show, surface, text, where
 from .network import Network
 from .paths import FINISH_RUNOFF, Carriageways, Paths
-from .placement import assign_routes, driven_lane_length, slots
+from .placement import assign_routes, driven_lane_length, slot_count, slots
 from .route import Route
 
 START_FIELD_SHARE = 0.25  # the start field takes at most this share of the route
@@ -539,12 +539,12 @@ class Stage:
         """lane_spacing of a network: its slots (world/placement.py) counted at a spacing."""
         densest = 1000.0 / self.spawn_spacing
         lane_km = driven_lane_length(self.network) / 1000.0
-        holds = len(slots(self.network, self.spawn_spacing, 0).route)
+        holds = slot_count(self.network, self.spawn_spacing)
         where = f"its {lane_km:.1f} lane-km that routes drive"
         if self.spawn_density is not None:
             self._check_density(densest)
             spacing = 1000.0 / self.spawn_density
-            capacity = len(slots(self.network, spacing, 0).route)
+            capacity = slot_count(self.network, spacing)
             if n > capacity:
                 raise ValueError(f"stage {self.name}: {n} cars do not fit at density={self.spawn_density:g} "
                                  f"cars/km/lane: {where} hold {capacity} at that density (at most {holds} at "
@@ -554,7 +554,7 @@ class Stage:
             raise ValueError(f"stage {self.name}: {n} cars do not fit: {where} hold at most {holds} "
                              f"([spawn] spacing={self.spawn_spacing:g} m, {densest:.0f} cars/km/lane)")
         spacing = max(lane_km * 1000.0 / max(n, 1), self.spawn_spacing)
-        while len(slots(self.network, spacing, 0).route) < n:  # junctions and ends take some room
+        while slot_count(self.network, spacing) < n:  # junctions and ends take some room
             spacing = max(0.97 * spacing, self.spawn_spacing)
         return spacing
 
