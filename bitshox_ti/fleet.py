@@ -418,6 +418,13 @@ class Fleet:
         until the next step or placement. For a snapshot that stays, :meth:`state`."""
         return FleetView(self)
 
+    def state_after_park(self, state: FleetState) -> FleetState:
+        """A snapshot of the fleet now, from ``state`` (taken since the last step, before cars were
+        parked): only the body and flags copied again (``FleetState.with_body``)."""
+        if state.time != self.time:
+            raise ValueError(f"state_after_park: the snapshot is of t = {state.time} s, the fleet at t = {self.time} s")
+        return state.with_body(self.body.copy(), self.flags.copy())
+
     def state(self) -> FleetState:
         """A snapshot (copies) of the fleet after the last step."""
         sim = (self.sim_idx.copy(), self.sim_o.copy(), self.simw_o.copy(), self.sim_s.copy()) if len(self.sim_idx) else None

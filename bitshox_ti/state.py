@@ -158,6 +158,12 @@ class FleetState:
     def __setattr__(self, name, value):
         raise AttributeError(f"FleetState is read-only: cannot set {name!r}")
 
+    def with_body(self, body: np.ndarray, flags: np.ndarray) -> "FleetState":
+        """This snapshot with new copies of the body and flags buffers, the wheels', the sim cars'
+        and the contacts' shared: the fleet's state after ``Fleet.park`` (which changes only those)
+        without copying the rest again."""
+        return FleetState(self.time, body, self._wheel_o, self._wheel_s, flags, self._sim, self._contact)
+
     @classmethod
     def field_names(cls) -> list[str]:
         """The names of the snapshot's fields, time first."""

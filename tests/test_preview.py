@@ -5,7 +5,7 @@ envelope), to the bit, on random cars on many routes (closed and open, past thei
 import numpy as np
 
 from bitshox_ti.kernels import runtime
-from bitshox_ti.kernels.preview import MIN_CURVATURE, allowed_speed
+from bitshox_ti.kernels.preview import MIN_CURVATURE, allowed_speed, route_points
 from bitshox_ti.world.paths import Paths
 from bitshox_ti.world.route import Route
 
@@ -33,3 +33,16 @@ def test_allowed_speed_is_the_numpy_preview_to_the_bit():
     fractions = np.linspace(0.0, 1.0, 12)
     got = allowed_speed(paths.kernel_tables(), route, s, preview, a_lat, a_brake, fractions)
     np.testing.assert_array_equal(got, numpy_allowed(paths, route, s, preview, a_lat, a_brake, fractions))
+
+
+def test_route_points_are_paths_at_to_the_bit():
+    runtime.ensure_init()
+    routes = [Route.from_waypoints(RNG.uniform(0, 600, (6, 2)), width=7.0, closed=bool(k % 2)) for k in range(5)]
+    paths = Paths(routes)
+    n = 3000
+    route = RNG.integers(0, len(routes), n)
+    s = RNG.uniform(-2.5, 3.5, n) * paths.length[route]
+    points, heading = route_points(paths.kernel_tables(), paths.point_tables(), route, s)
+    want_points, want_heading, _ = paths.at(route, s)
+    np.testing.assert_array_equal(points, want_points)
+    np.testing.assert_array_equal(heading, want_heading)

@@ -9,6 +9,7 @@ from bitshox_ti.base import rng
 from bitshox_ti.commands.cli import main
 from bitshox_ti.runs.drivers import AutopilotDriver
 from bitshox_ti.runs.idm import IDMParams, equilibrium_speed
+from bitshox_ti.runs.run import run
 from bitshox_ti.runs.start import StartField
 from bitshox_ti.runs.traffic import TrafficDriver
 from bitshox_ti.world.stage import START_MARGIN
@@ -81,3 +82,24 @@ def test_the_cli_refuses_a_field_that_does_not_fit_before_it_starts(capsys, tmp_
     assert "20 cars do not fit at density=50 cars/km/lane: 230 m of road × 1 lane holds 11" in err
     assert main(["run", "gravel_forest", "--density", "20", "--quiet"]) == 2
     assert "--density 20: only with --start spread" in capsys.readouterr().err
+
+
+def test_the_state_after_each_control_step_is_the_fleets(monkeypatch):
+    """after_control_step hands the driver the fleet's state as it is after the releases and the
+    clearing (not the state from before them: the last wave's cars would drive a control step as
+    parked), with only the body and flags copied again when cars were only parked aside."""
+    seen = []
+    original = StartField.after_control_step
+
+    def checked(self, fleet, outcomes, recording):
+        state = original(self, fleet, outcomes, recording)
+        now = fleet.state()
+        seen.append(self.waiting.sum())
+        for name in ("parked", "position", "velocity", "wheel_compression", "car_contacts"):
+            np.testing.assert_array_equal(getattr(state, name), getattr(now, name), err_msg=name)
+        return state
+
+    monkeypatch.setattr(StartField, "after_control_step", checked)
+    stage = bs.Stage.load("proving_ground")  # 57 start slots: 70 cars start in two waves
+    run(stage, [bs.CarSpec.preset("rally")] * 70, seconds=40.0, driver=AutopilotDriver(control_hz=10))
+    assert seen[0] > 0 and seen[-1] == 0  # waves waited, and the last was released

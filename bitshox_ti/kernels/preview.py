@@ -43,6 +43,25 @@ def segment_of(first: ti.i64, last: ti.i64, base: ti.f64, per_metre: ti.f64, s: 
 
 
 @ti.func
+def locate(lo: ti.i64, hi: ti.i64, closed: ti.i64, length: ti.f64, base: ti.f64, per_metre: ti.f64, at: ti.f64,
+           global_s: ti.template(), sample_s: ti.template(), seg_len: ti.template()):
+    """``Paths.locate`` for one car: (segment, fraction along it) of position ``at`` on its route
+    (segments lo..hi), wrapped on a closed route, clamped on an open one."""
+    if closed != 0:
+        at = np_mod(at, length)
+    else:
+        at = ti.min(ti.max(at, 0.0), length)
+    j = segment_of(lo, hi, base, per_metre, at, global_s)
+    return j, ti.min(ti.max((at - sample_s[j]) / seg_len[j], 0.0), 1.0)
+
+
+@ti.func
+def wrap_angle(a: ti.f64, pi: ti.f64, two_pi: ti.f64) -> ti.f64:
+    """The drivers' angle wrap (a + π) mod 2π − π, as NumPy computes it."""
+    return np_mod(a + pi, two_pi) - pi
+
+
+@ti.func
 def interpolate(f0: ti.f64, f1: ti.f64, t: ti.f64) -> ti.f64:
     """``world.paths.interpolate``: linear, a sample's value exactly at t = 0 or 1 or where both
     are equal (an infinite limit stays infinite)."""
@@ -66,13 +85,8 @@ def _allowed_kernel():
             best = ti.f64(np.inf)
             for k in range(fractions.shape[0]):
                 d = preview[i] * fractions[k]
-                at = s[i] + d
-                if closed[r] != 0:
-                    at = np_mod(at, length[r])
-                else:
-                    at = ti.min(ti.max(at, 0.0), length[r])
-                j = segment_of(lo, hi, base[r], per_metre[r], at, global_s)
-                t = ti.min(ti.max((at - sample_s[j]) / seg_len[j], 0.0), 1.0)
+                j, t = locate(lo, hi, closed[r], length[r], base[r], per_metre[r], s[i] + d, global_s, sample_s,
+                              seg_len)
                 kappa = ti.abs(interpolate(curvature[j], curvature[nxt[j]], t))
                 cap = interpolate(limit[j], limit[nxt[j]], t)
                 v_corner = ti.min(ti.sqrt(a_lat[i] / ti.max(kappa, min_curvature)), cap)
@@ -80,6 +94,35 @@ def _allowed_kernel():
             out[i] = best
 
     return allowed
+
+
+def _points_kernel():
+    @ti.kernel
+    def points(first: L1, segments: L1, length: D1, closed: L1, per_metre: D1, base: D1, global_s: D1,
+               sample_s: D1, seg_len: D1, nxt: L1, px: D1, py: D1, vx: D1, vy: D1, heading: D1,
+               route: L1, s: D1, pi: ti.f64, two_pi: ti.f64, out_x: D1, out_y: D1, out_heading: D1):
+        for i in range(route.shape[0]):
+            r = route[i]
+            j, t = locate(first[r], first[r] + segments[r] - 1, closed[r], length[r], base[r], per_metre[r], s[i],
+                          global_s, sample_s, seg_len)
+            out_x[i] = px[j] + t * vx[j]
+            out_y[i] = py[j] + t * vy[j]
+            h0 = heading[j]
+            out_heading[i] = wrap_angle(h0 + t * wrap_angle(heading[nxt[j]] - h0, pi, two_pi), pi, two_pi)
+
+    return points
+
+
+def route_points(tables: tuple, point_tables: tuple, route: np.ndarray, s: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(points (n, 2) [m], heading (n,) [rad]) at positions s (finite) along each car's route, as
+    ``Paths.at`` gives them. ``tables``, ``point_tables``: ``Paths.kernel_tables``, ``Paths.point_tables``."""
+    n = len(route)
+    x, y, heading = np.empty(n), np.empty(n), np.empty(n)
+    if n:
+        launch(kernel_once(_points_kernel), *tables[:10], *point_tables, np.ascontiguousarray(route, np.int64),
+               np.ascontiguousarray(s, np.float64), np.pi, 2 * np.pi, x, y, heading)
+    return np.stack([x, y], axis=1), heading
 
 
 def allowed_speed(tables: tuple, route: np.ndarray, s: np.ndarray, preview: np.ndarray, a_lat: np.ndarray,

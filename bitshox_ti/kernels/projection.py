@@ -23,7 +23,7 @@ L1 = ti.types.ndarray(dtype=ti.i64, ndim=1)
 def _nearest_kernel():
     @ti.kernel
     def nearest(first: L1, segments: L1, closed: L1, px: D1, py: D1, vx: D1, vy: D1, seg_len: D1,
-                route: L1, x: D1, y: D1, hint: L1, window: ti.i64, index: L1, t: D1, ox: D1, oy: D1):
+                route: L1, x: D1, y: D1, hint: L1, window: ti.i32, index: L1, t: D1, ox: D1, oy: D1):
         for i in range(route.shape[0]):
             r = route[i]
             best, best_d2 = ti.i64(0), ti.f64(0.0)

@@ -23,7 +23,7 @@ from ..base import quat, rng
 from ..base.files import open_data_file, read_npz, write_atomic
 from ..fleet import Fleet, FleetState
 from ..kernels import queues as queue_kernel
-from ..kernels.preview import allowed_speed
+from ..kernels.preview import allowed_speed, route_points
 from ..model.surfaces import FRICTION, MAGIC_FORMULA, magic_formula_peak
 from ..world.paths import PathTracker, finish_s, stage_paths
 
@@ -388,7 +388,7 @@ class AutopilotDriver(Driver):
         pace = self.pace[live]
         # Pure pursuit.
         lookahead = np.clip(self.LOOKAHEAD_MIN + self.LOOKAHEAD_TIME * speed, self.LOOKAHEAD_MIN, self.LOOKAHEAD_MAX)
-        target, heading, _ = paths.at(route, s + lookahead)
+        target, heading = route_points(paths.kernel_tables(), paths.point_tables(), route, s + lookahead)
         target = target + self.lane[live, None] * np.stack([-np.sin(heading), np.cos(heading)], axis=1)
         to_target = target - position[:, :2]
         alpha = np.arctan2(to_target[:, 1], to_target[:, 0]) - np.arctan2(fwd[:, 1], fwd[:, 0])

@@ -70,10 +70,12 @@ class StartField:
         state = fleet.state()
         events = outcomes.update(fleet.time, state)
         cleared = self.clear_road(fleet, outcomes, state)
-        if self.waiting.any():
-            events += self.release(fleet, outcomes)
-        if self.waiting.any() or cleared:
+        released = self.release(fleet, outcomes) if self.waiting.any() else []
+        events += released
+        if released:  # cars placed: a new snapshot
             state = fleet.state()
+        elif cleared:  # cars parked: their body and flags changed, nothing else
+            state = fleet.state_after_park(state)
         if recording is not None:
             for car, text in events:
                 recording.event(text, car=car)

@@ -62,6 +62,15 @@ class Paths:
                                    f64(self.seg_len), i64(self.next), f64(self.curvature), f64(self.speed_limit))
         return self._kernel_tables
 
+    def point_tables(self) -> tuple[np.ndarray, ...]:
+        """Per sample x, y, the segment's vector (x, y) and the heading, contiguous float64, made once
+        (``kernels.preview.route_points``)."""
+        if getattr(self, "_point_tables", None) is None:
+            f64 = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
+            self._point_tables = (f64(self.points[:, 0]), f64(self.points[:, 1]), f64(self.seg_vec[:, 0]),
+                                  f64(self.seg_vec[:, 1]), f64(self.heading))
+        return self._point_tables
+
     def locate(self, route: np.ndarray, s: Any) -> tuple[np.ndarray, np.ndarray]:
         """(global segment index, fraction along it) of positions s (n,) on routes ``route`` (n,),
         wrapped (closed routes) or clamped (open ones), as ``Route.locate``."""
