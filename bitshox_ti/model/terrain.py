@@ -191,6 +191,18 @@ class Terrain:
         return cls(heights, cell, origin, surfaces)
 
     @classmethod
+    def over(cls, heights: np.ndarray, surfaces: np.ndarray, cell: float, origin: tuple[float, float]) -> "Terrain":
+        """A terrain over a builder's float32 heights and int32 surfaces as they are: no checks and
+        no copies, so it sees the builder's later changes (``world.build`` grades road after road
+        into one pair of grids). The grids must be what ``from_heights`` would make of them."""
+        self = cls.__new__(cls)
+        self.cell, self.origin = cell, origin
+        self.heights, self.surfaces = heights.view(), surfaces.view()
+        self.heights.setflags(write=False)
+        self.surfaces.setflags(write=False)
+        return self
+
+    @classmethod
     def flat(
         cls, size: tuple[float, float], cell: float = 1.0, surface: Surface | str | int = "tarmac", height: float = 0.0
     ) -> "Terrain":

@@ -156,48 +156,65 @@ def check_paint_inside(paint: tuple[str, dict[str, Any]], terrain: Terrain) -> N
 
 def build_terrain(base: Terrain, route: Route, r: dict[str, Any], jumps: list, paints: list) -> Terrain:
     """The base terrain with the road graded, its jumps raised and its surfaces painted."""
+    heights, surfaces = base.heights.copy(), base.surfaces.copy()
+    grade_road(base, heights, surfaces, route, r, jumps)
+    paint_surfaces(base, surfaces, paints)
+    return Terrain.from_heights(heights, base.cell, base.origin, surfaces)
+
+
+def grade_road(terrain: Terrain, heights: np.ndarray, surfaces: np.ndarray, route: Route, r: dict[str, Any],
+               jumps: list) -> None:
+    """Grade one road into ``heights`` (float32) and ``surfaces`` (int32), in place, the grid points
+    near it only: graded towards its smoothed centreline over ``terrain`` (r["grade"]), fading out
+    across the shoulder, its jumps raised, its cells given its surfaces. Each changed height is
+    computed in float64 and rounded to float32 once."""
     half = route.width / 2
     reach = half + r["shoulder"]
-    heights = base.heights.astype(np.float64)
-    surfaces = base.surfaces.copy()
-    i, j, hint = _near_road(route, base, reach)
-    gx, gy = base.origin[0] + i * base.cell, base.origin[1] + j * base.cell
+    i, j, hint = _near_road(route, terrain, reach)
+    gx, gy = terrain.origin[0] + i * terrain.cell, terrain.origin[1] + j * terrain.cell
     s, lateral, _ = route.project_within(gx, gy, hint, NEAR_WINDOW)
     distance = np.abs(lateral)
     # 1 on the road, fading linearly to 0 across the shoulder.
     weight = np.clip((reach - distance) / r["shoulder"], 0.0, 1.0) if r["shoulder"] > 0 else (distance <= half) * 1.0
+    near = heights[i, j].astype(np.float64)
     if r["grade"]:
-        centre = moving_average(base.height(route.points[:, 0], route.points[:, 1]), CENTRELINE_SMOOTHING,
-                                 route.length / len(route.points), route.closed)
-        heights[i, j] += weight * (route.sample(centre, s) - heights[i, j])
+        centre = moving_average(terrain.height(route.points[:, 0], route.points[:, 1]), CENTRELINE_SMOOTHING,
+                                route.length / len(route.points), route.closed)
+        near += weight * (route.sample(centre, s) - near)
     for s_jump, height, length in jumps:
         ds = s - s_jump
         if route.closed:  # the shorter way round
             ds = (ds + route.length / 2) % route.length - route.length / 2
-        heights[i, j] += weight * height * np.where(np.abs(ds) < length / 2, np.cos(np.pi * ds / length) ** 2, 0.0)
+        near += weight * height * np.where(np.abs(ds) < length / 2, np.cos(np.pi * ds / length) ** 2, 0.0)
+    heights[i, j] = near
     # Surfaces: by cell centre, each road cell taking the surface of its nearest route sample.
-    cs, clat, _ = route.project_within(gx + base.cell / 2, gy + base.cell / 2, hint, NEAR_WINDOW)
+    cs, clat, _ = route.project_within(gx + terrain.cell / 2, gy + terrain.cell / 2, hint, NEAR_WINDOW)
     index, t = route.locate(cs)
     nearest = (index + (t >= 0.5)) % len(route.points)
     road = np.abs(clat) <= half
     surfaces[i[road], j[road]] = route.surface[nearest[road]]
+
+
+def paint_surfaces(terrain: Terrain, surfaces: np.ndarray, paints: list) -> None:
+    """The stage's painted areas into ``surfaces`` (int32, the terrain's grid), in place."""
     if paints:
-        nx, ny = base.shape
-        cx = base.origin[0] + (np.arange(nx)[:, None] + 0.5) * base.cell
-        cy = base.origin[1] + (np.arange(ny)[None, :] + 0.5) * base.cell
+        nx, ny = terrain.shape
+        cx = terrain.origin[0] + (np.arange(nx)[:, None] + 0.5) * terrain.cell
+        cy = terrain.origin[1] + (np.arange(ny)[None, :] + 0.5) * terrain.cell
         for paint in paints:
             surfaces[_paint_mask(paint, cx, cy)] = paint[1]["surface"]
-    return Terrain.from_heights(heights, base.cell, base.origin, surfaces)
 
 
 def build_network_terrain(base: Terrain, network, paints: list) -> Terrain:
-    """The base terrain with every road of a network graded and surfaced (``build_terrain`` road
-    by road), roads of higher priority first: a road built later is graded from the terrain the
-    earlier ones left, so a side road meets the main road at the main road's height; the paint last."""
+    """The base terrain with every road of a network graded and surfaced (``grade_road`` road by
+    road), roads of higher priority first: a road built later is graded from the terrain the
+    earlier ones left, so a side road meets the main road at the main road's height; the paint last.
+    One pair of grids is graded in place (``Terrain.over`` lets each road read the heights so far)."""
     order = sorted(range(len(network.roads)), key=lambda i: -network.roads[i].priority)
-    terrain = base
-    for k, i in enumerate(order):
+    heights, surfaces = base.heights.copy(), base.surfaces.copy()
+    for i in order:
         road = network.roads[i]
-        terrain = build_terrain(terrain, road.route, {"grade": road.grade, "shoulder": road.shoulder}, [],
-                                paints if k == len(order) - 1 else [])
-    return terrain
+        so_far = Terrain.over(heights, surfaces, base.cell, base.origin)
+        grade_road(so_far, heights, surfaces, road.route, {"grade": road.grade, "shoulder": road.shoulder}, [])
+    paint_surfaces(base, surfaces, paints)
+    return Terrain.from_heights(heights, base.cell, base.origin, surfaces)

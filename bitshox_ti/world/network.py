@@ -18,6 +18,7 @@ Every error is a one-line ValueError naming the table and the key (the stage pre
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any
 
 import numpy as np
@@ -317,11 +318,23 @@ def _route(table: Any, k: int, roads: tuple[Road, ...], joins: tuple[Junction, .
         return _compile(t["name"], legs, ends, t["closed"], t["weight"], roads, joins)
 
 
+@functools.lru_cache(maxsize=4)
+def _junctions_of(joins: tuple[Junction, ...]) -> dict[int, list[int]]:
+    """{road: the junctions it meets, by index}: so a route's legs find their junctions by road,
+    not by a pass over every junction of the network for each."""
+    out: dict[int, list[int]] = {}
+    for j, junction in enumerate(joins):
+        for road in set(junction.roads):
+            out.setdefault(road, []).append(j)
+    return out
+
+
 def _meeting(a: int, b: int, joins: tuple[Junction, ...], roads: tuple[Road, ...], entry: float | None = None,
              direction: int = 1) -> int:
     """The junction where road a meets road b: the nearest one ahead of ``entry`` along road a in
     ``direction`` (if they meet more than once), else the first."""
-    found = [j for j, junction in enumerate(joins) if a in junction.roads and b in junction.roads]
+    at = _junctions_of(joins)
+    found = sorted(set(at.get(a, ())) & set(at.get(b, ())))
     if not found:
         raise ValueError(f"roads {roads[a].name!r} and {roads[b].name!r} are not joined: no junction has both")
     if entry is None or len(found) == 1:
