@@ -9,6 +9,7 @@ import taichi as ti
 from brute import first_hits, triangles
 
 import bitshox_ti as bs
+from bitshox_ti.kernels.launch import kernel_once, launch
 from bitshox_ti.physics import raycast as rc
 from bitshox_ti.physics.suspension import spring_length
 
@@ -69,10 +70,16 @@ def profile(terrain, inp):
     return out
 
 
+def _contact_kernel():
+    return _contact
+
+
 def contact(terrain, inp):
+    """The contact kernel's outputs, compiled as the step kernels are (kernels.launch: no fast
+    math, so that the classic ray in it and the shape contact's are compiled alike)."""
     inp = np.ascontiguousarray(inp, dtype=np.float32)
     out = np.zeros((len(inp), 18), np.float32)
-    _contact(*_grid(terrain), inp, out)
+    launch(kernel_once(_contact_kernel), *_grid(terrain), inp, out)
     return out
 
 
