@@ -222,3 +222,35 @@ def test_routes_given_from_python_put_each_car_on_its_own_route(tmp_path):
     with pytest.raises(ValueError, match="routes: stage ring_road is one road"):
         run(bs.Stage.load("ring_road"), [bs.CarSpec.preset("family")] * 2, seconds=0.5, driver=TrafficDriver(),
             routes=[0, 0])
+
+
+def test_nobody_drives_into_a_car_in_the_junction():
+    """The junction rules: a car of the street still in the crossing (past its stop line) when the
+    avenue's light is green holds the avenue's cars at their stop line; with the crossing clear,
+    or with an avenue car in it (the same road, either way), they go."""
+    from bitshox_ti.runs.junctions import JunctionRules
+    from bitshox_ti.world.lights import GREEN
+
+    stage = bs.Stage.load(STAGES / "crossroads.toml")
+    rules = JunctionRules(stage.network, stage.carriageways)
+    names = [r.name for r in stage.network.roads]
+    avenue, street = 2 * names.index("avenue") + 1, 2 * names.index("street") + 1
+    e_avenue = np.flatnonzero(rules.key == avenue)[0]
+    e_street = np.flatnonzero(rules.key == street)[0]
+    green = next(t for t in np.arange(0.0, 40.0, 0.5)
+                 if rules.lights.state(t)[rules.junction[e_avenue], rules.slot[e_avenue]] == GREEN)
+
+    def avenue_car_stops(other_key, other_pos):
+        key = np.array([avenue, other_key])
+        pos = np.array([rules.pos[e_avenue] - rules.reach[e_avenue] - 20.0, other_pos])
+        present = np.ones(2, bool)
+        gaps = rules.stop_gaps(green, key, pos, np.array([10.0, 1.0]), present, np.zeros(2, np.int64),
+                               np.zeros(2, np.int64), np.ones(2, bool))
+        return np.isfinite(gaps[0])
+
+    in_crossing = rules.pos[e_street] - 0.5 * rules.reach[e_street]  # past the street's stop line
+    assert avenue_car_stops(street, in_crossing)
+    assert avenue_car_stops(street, rules.pos[e_street] + 0.5 * rules.reach[e_street])  # past the point
+    assert not avenue_car_stops(street, rules.pos[e_street] - rules.reach[e_street] - 5.0)  # waiting at its line
+    assert not avenue_car_stops(street, rules.pos[e_street] + rules.reach[e_street] + 5.0)  # through
+    assert not avenue_car_stops(avenue ^ 1, rules.pos[rules.opposite[e_avenue]])  # oncoming, in the crossing

@@ -14,7 +14,14 @@ carriageway) must stop there (its stop line is a standing car ahead for the IDM)
   main road's rightmost lane would reach the merge point within ``MERGE_GAP`` seconds nor is within
   the junction's reach past it;
 - turning left (keep-right traffic), at lights or not: an oncoming car is in the junction or would
-  reach it within ``GAP_ACCEPT`` (a permissive left turn yields to oncoming traffic).
+  reach it within ``GAP_ACCEPT`` (a permissive left turn yields to oncoming traffic);
+- the junction is occupied (lights and priority junctions): a car that came from another road is
+  in it, past its stop line and not yet its reach past the junction's point (one still clearing the
+  junction after its green, one that crossed in a gap and is slow to leave, one held up by the queue
+  beyond), or one that came the other way along the car's road and turned off it, across its way,
+  or, at lights, one from the car's own way that turned off (no longer in its queue, still in front
+  of it): cars do not drive into a car in the junction. Cars that go on along the car's road, and
+  at priority junctions (a motorway's diverge) those that turned off its way, do not count.
 
 A car past its stop line goes on. Cars on the roads of highest priority never stop for the rule.
 Everything is vectorised over the fleet: the junctions of each carriageway are sorted along it and
@@ -59,6 +66,7 @@ class JunctionRules:
         where = {(int(k), int(j)): e for e, (k, j) in enumerate(zip(self.key, self.junction))}
         self.opposite = np.array([where.get((int(k) ^ 1, int(j)), -1) for k, j in zip(self.key, self.junction)], np.int64)
         self.left_turn = network.turns() > 0  # (routes, legs) bool: the leg ends turning left
+        self.came_at, self.came_from = _leg_starts(network)
         self.lights = Lights(network)
         self.slot = np.array([self.lights.slot(j, k // 2) for k, j in zip(self.key, self.junction)], np.int64)
         priority = np.array([r.priority for r in network.roads])
@@ -103,7 +111,41 @@ class JunctionRules:
             stop |= ahead & merge & ~self.major[e] & (into[self.junction[e]] < MERGE_GAP)
         turning = ahead & self.left_turn[route, np.minimum(leg, self.left_turn.shape[1] - 1)] & (self.opposite[e] >= 0)
         stop |= turning & (arrival[np.maximum(self.opposite[e], 0)] < GAP_ACCEPT)
+        occupied = self.occupants(key, pos, nxt, prv, present, to_line, route, leg)
+        stop |= ahead & ~merge & self.crossing_occupied(e, occupied, lights)
         return np.where(stop, to_line, gaps)
+
+    def occupants(self, key, pos, nxt, prv, present, to_line, route, leg) -> tuple[np.ndarray, np.ndarray]:
+        """The cars in each junction: past their stop line before it, or past its point by less than
+        its reach, by where they came from (those whose leg began there came from their route's
+        previous carriageway). (by_road (junctions × roads,): by the road they came from; turned
+        (junctions × carriageways,): those now on another road, by the carriageway they came from.)"""
+        n_roads, n_junctions = len(self.network.roads), len(self.network.junctions)
+        entering = present & (nxt >= 0) & (to_line <= 0)
+        p = np.maximum(prv, 0)
+        inside = present & (prv >= 0) & (pos - self.pos[p] < self.reach[p])
+        r, g = route[inside], np.minimum(leg[inside], self.came_from.shape[1] - 1)
+        j_past = self.junction[p[inside]]
+        began = self.came_at[r, g] == j_past
+        came = np.where(began, self.came_from[r, g], key[inside])
+        j = np.concatenate([self.junction[nxt[entering]], j_past])
+        origin = np.concatenate([key[entering], came])
+        by_road = np.bincount(j * n_roads + origin // 2, minlength=n_junctions * n_roads)
+        turned = np.concatenate([np.zeros(entering.sum(), bool), began & (came // 2 != key[inside] // 2)])
+        by_way = np.bincount((j * 2 * n_roads + origin)[turned], minlength=n_junctions * 2 * n_roads)
+        return by_road, by_way
+
+    def crossing_occupied(self, e, occupants, lights) -> np.ndarray:
+        """Whether a car in entry ``e``'s junction is in the way of a car coming from e: one that
+        came from another road, or from e's road the other way and turned off it (across e's way),
+        or, at ``lights``, from e's own way and turned off it (its corner leaves e's queue while it
+        is still in front)."""
+        by_road, turned = occupants
+        n_roads = len(self.network.roads)
+        j, k = self.junction[e], self.key[e]
+        others = by_road.reshape(-1, n_roads).sum(axis=1)[j] - by_road[j * n_roads + k // 2]
+        ahead = np.where(lights, turned[j * 2 * n_roads + k], 0)
+        return (others + turned[j * 2 * n_roads + (k ^ 1)] + ahead) > 0
 
     def red(self, t, e, to_line, speed) -> np.ndarray:
         """Whether each car must stop for its light: red, or amber and it can stop (at AMBER_DECEL)."""
@@ -123,3 +165,19 @@ class JunctionRules:
         within = pos[inside] - self.pos[p] < self.reach[p]
         np.minimum.at(arrival, p[within], 0.0)
         return arrival
+
+
+def _leg_starts(network) -> tuple[np.ndarray, np.ndarray]:
+    """(junction, carriageway) (routes, legs) int: where each leg of each route begins, the junction
+    (−1: the route's start) and the carriageway key the route came from there (its previous leg's; a
+    closed route's first leg comes from its last)."""
+    legs = max((len(r.legs) for r in network.routes), default=1)
+    at = np.full((len(network.routes), legs), -1, np.int64)
+    came = np.full((len(network.routes), legs), -1, np.int64)
+    for i, route in enumerate(network.routes):
+        for k in range(len(route.legs)):
+            before = k - 1 if k > 0 else (len(route.legs) - 1 if route.closed else -1)
+            if before >= 0:
+                road, direction = route.legs[before][:2]
+                at[i, k], came[i, k] = route.ends[before], 2 * road + (direction > 0)
+    return at, came
