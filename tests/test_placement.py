@@ -37,3 +37,20 @@ def test_every_route_pairs_hold_each_slots_own_route_and_position():
     x, y = points[:, 0] - np.sin(heading) * lateral, points[:, 1] + np.cos(heading) * lateral
     apart = np.hypot(x[:, None] - x[None, :], y[:, None] - y[None, :]) + 1e9 * np.eye(len(x))
     assert apart.min() > 3.0
+
+
+def test_no_two_slots_share_a_place_on_a_town_of_loops():
+    """hill_town's routes are loops round blocks whose paths start inside a leg: a slot between the
+    two samples either side of that seam was put half a lap away, onto another slot (cars ~1 m
+    apart at the start, flying apart at the first step). Every lane's slots, mapped back onto their
+    carriageway, stand the spacing apart."""
+    stage = bs.Stage.load("hill_town")
+    spacing = 57.0
+    sl = slots(stage.network, spacing, seed=0)
+    key, pos, _, _ = stage.carriageways.position(sl.route, sl.s)
+    lane = np.round(sl.lateral, 3)
+    order = np.lexsort((pos, lane, key))
+    same = (key[order][1:] == key[order][:-1]) & (lane[order][1:] == lane[order][:-1])
+    gaps = np.diff(pos[order])[same]
+    assert len(gaps) > 15000
+    assert gaps.min() > 0.99 * spacing

@@ -164,11 +164,21 @@ def _carriageway_slots(network, r, d, covers, spacing, seed, serial, weights, ev
 
 def _along_route(route, leg, direction: int, length: float, u: np.ndarray) -> np.ndarray:
     """[m] positions u along a carriageway (from its start, in the direction of travel) as
-    positions along the path of ``route``, on its leg ``leg``."""
+    positions along the path of ``route``, on its leg ``leg``. A closed route's path starts (s = 0)
+    inside a leg: between the two samples either side of that seam, a position is carried on from
+    the nearer one (interpolating between s ≈ length and s ≈ 0 would put it half a lap away)."""
     samples = route.leg_of_sample == leg
     along = route.road_s[samples] if direction > 0 else length - route.road_s[samples]
     order = np.argsort(along, kind="stable")  # a closed route's first leg has its corner at the end
-    return np.interp(u, along[order], route.path.s[samples][order])
+    along, s = along[order], route.path.s[samples][order]
+    out = np.interp(u, along, s)
+    if route.closed and len(along) > 1:
+        i = np.clip(np.searchsorted(along, u), 1, len(along) - 1)
+        a0, a1, s0, s1 = along[i - 1], along[i], s[i - 1], s[i]
+        seam = np.abs(s1 - s0) > route.path.length / 2
+        nearer = np.where(u - a0 <= a1 - u, s0 + (u - a0), s1 - (a1 - u))
+        out = np.where(seam, np.mod(nearer, route.path.length), out)
+    return out
 
 
 def assign_routes(sl: Slots, wanted: np.ndarray, names: list[str], spacing: float
