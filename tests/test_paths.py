@@ -79,18 +79,6 @@ def test_segment_of_is_a_binary_search_of_the_global_arc_length():
     np.testing.assert_array_equal(paths.segment_of(r, s), want)
 
 
-def test_sample_ahead_is_sample_at_each_point_ahead():
-    paths = Paths([LOOP, ROAD])
-    n, k = 300, 7
-    r = RNG.integers(0, 2, n)
-    s = RNG.uniform(-20.0, 600.0, n)
-    ahead = RNG.uniform(0.0, 80.0, (n, 1)) * np.linspace(0.0, 1.0, k)[None, :]
-    got = paths.sample_ahead((paths.curvature, paths.speed_limit), r, s, ahead)
-    for field, values in zip((paths.curvature, paths.speed_limit), got):
-        want = paths.sample(field, np.repeat(r, k), (s[:, None] + ahead).ravel()).reshape(n, k)
-        np.testing.assert_array_equal(values, want)
-
-
 def test_path_tracker_is_route_tracker_on_one_route_and_unwraps_laps():
     n = 50
     s0 = np.linspace(0, LOOP.length, n, endpoint=False)

@@ -1,6 +1,6 @@
 """kernels/preview.py: the autopilot's allowed speed from the road ahead, one Taichi thread per car,
-against the NumPy arithmetic it replaces (Paths.sample_ahead, the corner speeds, the braking
-envelope), to the bit, on random cars on many routes (closed and open, past their ends)."""
+against the NumPy arithmetic it replaces (Paths.sample at each preview point, the corner speeds, the
+braking envelope), to the bit, on random cars on many routes (closed and open, past their ends)."""
 
 import numpy as np
 
@@ -14,7 +14,8 @@ RNG = np.random.default_rng(21)
 
 def numpy_allowed(paths, route, s, preview, a_lat, a_brake, fractions):
     d = preview[:, None] * fractions[None, :]
-    kappa, limit = paths.sample_ahead((paths.curvature, paths.speed_limit), route, s, d)
+    points = (np.repeat(route, d.shape[1]), (s[:, None] + d).ravel())
+    kappa, limit = (paths.sample(field, *points).reshape(d.shape) for field in (paths.curvature, paths.speed_limit))
     v_corner = np.minimum(np.sqrt(a_lat[:, None] / np.maximum(np.abs(kappa), MIN_CURVATURE)), limit)
     return np.sqrt(v_corner**2 + 2 * a_brake[:, None] * d).min(axis=1)
 

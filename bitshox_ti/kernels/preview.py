@@ -5,7 +5,7 @@ Per car and preview point k (distance d_k ahead along its route): the road's cur
 limit there, interpolated between the route's samples as ``Paths.sample`` does, the corner speed
 v_c = min(√(a_lat / max(|κ|, 10⁻⁶)), limit), and the speed from which braking at a_brake reaches
 v_c in d_k, √(v_c² + 2·a_brake·d_k); the car's allowed speed is the least of them. NumPy's version
-(``Paths.sample_ahead`` and the driver's arithmetic) gathers each of the preview's points from the
+(``Paths.sample`` at each point and the driver's arithmetic) gathers each of the preview's points from the
 fleet-wide arrays ~20 times; here one thread walks each car's points, in float64 with the same
 operations in the same order (no fast math), so the result is NumPy's to the bit
 (tests/test_preview.py). Each car is computed alone: the same whatever the thread count.

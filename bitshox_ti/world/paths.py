@@ -74,10 +74,7 @@ class Paths:
     def locate(self, route: np.ndarray, s: Any) -> tuple[np.ndarray, np.ndarray]:
         """(global segment index, fraction along it) of positions s (n,) on routes ``route`` (n,),
         wrapped (closed routes) or clamped (open ones), as ``Route.locate``."""
-        return self._locate(route, np.asarray(s, dtype=np.float64).ravel())
-
-    def _locate(self, route: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """locate() for any shapes of route and s that broadcast together."""
+        s = np.asarray(s, dtype=np.float64).ravel()
         length = self.length[route]
         s = np.where(self.closed[route], np.mod(s, length), np.clip(s, 0.0, length))
         index = self.segment_of(route, s)
@@ -112,15 +109,6 @@ class Paths:
         values = np.asarray(field, dtype=np.float64)
         index, t = self.locate(route, s)
         return interpolate(values, index, self.next[index], t[:, None] if values.ndim == 2 else t)
-
-    def sample_ahead(self, fields: Sequence[np.ndarray], route: np.ndarray, s: np.ndarray, ahead: np.ndarray
-                     ) -> list[np.ndarray]:
-        """Per-sample fields (M,) each at s + ahead (n, k) on each car's route (n,) (s (n,)): a
-        (n, k) array per field, ``sample(field, np.repeat(route, k), (s[:, None] + ahead).ravel())``
-        reshaped, from the route's tables gathered once per car."""
-        index, t = self._locate(np.asarray(route)[:, None], s[:, None] + ahead)
-        nxt = self.next[index]
-        return [interpolate(np.asarray(f, dtype=np.float64), index, nxt, t) for f in fields]
 
     def project(self, route: np.ndarray, x: np.ndarray, y: np.ndarray, hint: np.ndarray | None,
                 window: int = PROJECT_WINDOW) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
