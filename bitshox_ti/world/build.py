@@ -186,7 +186,8 @@ def grade_road(terrain: Terrain, heights: np.ndarray, surfaces: np.ndarray, rout
         if route.closed:  # the shorter way round
             ds = (ds + route.length / 2) % route.length - route.length / 2
         near += weight * height * np.where(np.abs(ds) < length / 2, np.cos(np.pi * ds / length) ** 2, 0.0)
-    heights[i, j] = near
+    with np.errstate(over="ignore"):  # beyond float32: Terrain.from_heights reports it, naming the cell
+        heights[i, j] = near
     # Surfaces: by cell centre, each road cell taking the surface of its nearest route sample.
     cs, clat, _ = route.project_within(gx + terrain.cell / 2, gy + terrain.cell / 2, hint, NEAR_WINDOW)
     index, t = route.locate(cs)
