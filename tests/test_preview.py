@@ -32,7 +32,7 @@ def test_allowed_speed_is_the_numpy_preview_to_the_bit():
     preview = RNG.uniform(4.0, 150.0, n)
     a_lat, a_brake = RNG.uniform(1.0, 8.0, n), RNG.uniform(1.0, 8.0, n)
     fractions = np.linspace(0.0, 1.0, 12)
-    got = allowed_speed(paths.kernel_tables(), route, s, preview, a_lat, a_brake, fractions)
+    got = allowed_speed(paths.kernel_tables, route, s, preview, a_lat, a_brake, fractions)
     np.testing.assert_array_equal(got, numpy_allowed(paths, route, s, preview, a_lat, a_brake, fractions))
 
 
@@ -43,7 +43,7 @@ def test_route_points_are_paths_at_to_the_bit():
     n = 3000
     route = RNG.integers(0, len(routes), n)
     s = RNG.uniform(-2.5, 3.5, n) * paths.length[route]
-    points, heading = route_points(paths.kernel_tables(), paths.point_tables(), route, s)
+    points, heading = route_points(paths.kernel_tables, paths.point_tables, route, s)
     want_points, want_heading, _ = paths.at(route, s)
     np.testing.assert_array_equal(points, want_points)
     np.testing.assert_array_equal(heading, want_heading)

@@ -31,37 +31,16 @@ OVERLAP, SPAN = 0, 1  # the sideways tests (module docstring)
 
 
 @ti.func
-def upper_bound(values: ti.template(), x: ti.f64) -> ti.i64:
-    """np.searchsorted(values, x, side="right") of a non-decreasing float array."""
+def search_sorted(values: ti.template(), x, right: ti.template()) -> ti.i64:
+    """np.searchsorted(values, x, side="right" if right else "left") of a non-decreasing array."""
     lo, hi = ti.i64(0), ti.i64(values.shape[0])
     while lo < hi:
         mid = (lo + hi) // 2
-        if values[mid] <= x:
+        if (values[mid] <= x) if ti.static(right) else (values[mid] < x):
             lo = mid + 1
         else:
             hi = mid
     return lo
-
-
-@ti.func
-def key_range(keys: ti.template(), k: ti.i64):
-    """(first, count) of the entries equal to k in a sorted int array (np.searchsorted left, right)."""
-    lo, hi = ti.i64(0), ti.i64(keys.shape[0])
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if keys[mid] < k:
-            lo = mid + 1
-        else:
-            hi = mid
-    first = lo
-    hi = ti.i64(keys.shape[0])
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if keys[mid] <= k:
-            lo = mid + 1
-        else:
-            hi = mid
-    return first, lo - first
 
 
 @ti.func
@@ -96,8 +75,9 @@ def _leaders_kernel():
                 while k0 < n_sorted and order[k0] <= value:
                     k0 += 1
             else:
-                first, size = key_range(sorted_key, kq)
-                k0 = upper_bound(order, value)
+                first = search_sorted(sorted_key, kq, False)
+                size = search_sorted(sorted_key, kq, True) - first
+                k0 = search_sorted(order, value, True)
             wrap = is_finite(period[q])
             best_car, best_gap = ti.i64(0), ti.f64(np.inf)
             for j in range(candidates):

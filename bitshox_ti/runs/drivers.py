@@ -388,7 +388,7 @@ class AutopilotDriver(Driver):
         pace = self.pace[live]
         # Pure pursuit.
         lookahead = np.clip(self.LOOKAHEAD_MIN + self.LOOKAHEAD_TIME * speed, self.LOOKAHEAD_MIN, self.LOOKAHEAD_MAX)
-        target, heading = route_points(paths.kernel_tables(), paths.point_tables(), route, s + lookahead)
+        target, heading = route_points(paths.kernel_tables, paths.point_tables, route, s + lookahead)
         target = target + self.lane[live, None] * np.stack([-np.sin(heading), np.cos(heading)], axis=1)
         to_target = target - position[:, :2]
         alpha = np.arctan2(to_target[:, 1], to_target[:, 0]) - np.arctan2(fwd[:, 1], fwd[:, 0])
@@ -401,7 +401,7 @@ class AutopilotDriver(Driver):
         a_lat = self.A_LAT * grip * pace
         a_brake = self.A_BRAKE * grip * pace
         preview = speed**2 / (2 * a_brake) + lookahead + 10.0
-        v_allowed = allowed_speed(paths.kernel_tables(), route, s, preview, a_lat, a_brake,
+        v_allowed = allowed_speed(paths.kernel_tables, route, s, preview, a_lat, a_brake,
                                   np.linspace(0.0, 1.0, self.PREVIEW))
         if not self.closed.all():  # an open route ends: be able to stop before its end
             end = np.sqrt(2 * a_brake * np.maximum(self.route_length[live] - s - 5.0, 0.0))

@@ -10,6 +10,7 @@ cars have routes of their own.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -51,25 +52,18 @@ class Paths:
         self.seg_vec = self.points[nxt] - self.points
         self.seg_len = np.hypot(self.seg_vec[:, 0], self.seg_vec[:, 1])
 
+    @functools.cached_property
     def kernel_tables(self) -> tuple[np.ndarray, ...]:
-        """The arrays a path kernel reads (``kernels.preview``), contiguous float64 / int64, made
-        once: per route first, segments, length, closed, per_metre, base; per sample global_s, s,
-        seg_len, next, curvature, speed_limit."""
-        if getattr(self, "_kernel_tables", None) is None:
-            f64, i64 = (lambda a: np.ascontiguousarray(a, np.float64)), (lambda a: np.ascontiguousarray(a, np.int64))
-            self._kernel_tables = (i64(self.first), i64(self.segments), f64(self.length), i64(self.closed),
-                                   f64(self.per_metre), f64(self.base), f64(self.global_s), f64(self.s),
-                                   f64(self.seg_len), i64(self.next), f64(self.curvature), f64(self.speed_limit))
-        return self._kernel_tables
+        """The arrays a path kernel reads (``kernels.preview``): per route first, segments, length,
+        closed, per_metre, base; per sample global_s, s, seg_len, next, curvature, speed_limit."""
+        return kernel_arrays(self.first, self.segments, self.length, self.closed, self.per_metre, self.base,
+                             self.global_s, self.s, self.seg_len, self.next, self.curvature, self.speed_limit)
 
+    @functools.cached_property
     def point_tables(self) -> tuple[np.ndarray, ...]:
-        """Per sample x, y, the segment's vector (x, y) and the heading, contiguous float64, made once
-        (``kernels.preview.route_points``)."""
-        if getattr(self, "_point_tables", None) is None:
-            f64 = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
-            self._point_tables = (f64(self.points[:, 0]), f64(self.points[:, 1]), f64(self.seg_vec[:, 0]),
-                                  f64(self.seg_vec[:, 1]), f64(self.heading))
-        return self._point_tables
+        """Per sample x, y, the segment's vector (x, y) and the heading (``kernels.preview.route_points``)."""
+        return kernel_arrays(self.points[:, 0], self.points[:, 1], self.seg_vec[:, 0], self.seg_vec[:, 1],
+                             self.heading)
 
     def locate(self, route: np.ndarray, s: Any) -> tuple[np.ndarray, np.ndarray]:
         """(global segment index, fraction along it) of positions s (n,) on routes ``route`` (n,),
@@ -139,7 +133,7 @@ class Paths:
     def project_within(self, route, x, y, hint, window):
         """project() around the hints only (``Route.project_within`` per car's route), the search
         in a kernel (``kernels.projection``)."""
-        index, t, ox, oy = nearest_segments(self.projection_tables(), route, x, y, hint, window)
+        index, t, ox, oy = nearest_segments(self.projection_tables, route, x, y, hint, window)
         side = self.seg_vec[index, 0] * oy - self.seg_vec[index, 1] * ox
         lateral = np.where(side >= 0.0, 1.0, -1.0) * np.hypot(ox, oy)
         s = self.s[index] + t * self.seg_len[index]
@@ -147,15 +141,18 @@ class Paths:
         s = np.where(self.closed[route] & (s >= length), s - length, s)
         return s, lateral, index
 
+    @functools.cached_property
     def projection_tables(self) -> tuple[np.ndarray, ...]:
-        """The arrays the projection kernel reads (``kernels.projection``), made once: per route
-        first, segments, closed; per sample x, y, the segment's vector and length."""
-        if getattr(self, "_projection_tables", None) is None:
-            f64, i64 = (lambda a: np.ascontiguousarray(a, np.float64)), (lambda a: np.ascontiguousarray(a, np.int64))
-            self._projection_tables = (i64(self.first), i64(self.segments), i64(self.closed), f64(self.points[:, 0]),
-                                       f64(self.points[:, 1]), f64(self.seg_vec[:, 0]), f64(self.seg_vec[:, 1]),
-                                       f64(self.seg_len))
-        return self._projection_tables
+        """The arrays the projection kernel reads (``kernels.projection``): per route first,
+        segments, closed; per sample x, y, the segment's vector and length."""
+        return kernel_arrays(self.first, self.segments, self.closed, self.points[:, 0], self.points[:, 1],
+                             self.seg_vec[:, 0], self.seg_vec[:, 1], self.seg_len)
+
+
+def kernel_arrays(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The arrays as a kernel takes them, C-contiguous: floats as float64, integers and booleans as
+    int64."""
+    return tuple(np.ascontiguousarray(a, np.float64 if np.asarray(a).dtype.kind == "f" else np.int64) for a in arrays)
 
 
 def interpolate(values: np.ndarray, index: np.ndarray, nxt: np.ndarray, t: np.ndarray) -> np.ndarray:
