@@ -79,7 +79,7 @@ def test_the_contact_is_exactly_equal_and_opposite():
 def swept_boxes(fleet: bs.Fleet, horizon: float):
     """Every car's box swept over ``horizon`` [s] (kernels/broad_phase.swept_box, in NumPy): (lower
     corner, upper corner, mobility, slack, box centre, rotation, half extents, velocity)."""
-    from bitshox_ti.kernels.broad_phase import A_MAX, SKIN
+    from bitshox_ti.kernels.broad_phase import A_MAX, HOLD, SKIN
 
     r = reference.quat_to_matrix(fleet.body[:, L.QUAT:L.QUAT + 4].astype(np.float64))
     pos = fleet.body[:, :3].astype(np.float64)
@@ -93,8 +93,8 @@ def swept_boxes(fleet: bs.Fleet, horizon: float):
     reach = np.linalg.norm(centre, axis=1) + np.linalg.norm(half, axis=1)
     slack = SKIN + (mobile > 0) * (reach * spin * horizon + 0.5 * A_MAX * horizon ** 2)
     end = box + horizon * v
-    lo = np.minimum(box, end) - extent - slack[:, None]
-    hi = np.maximum(box, end) + extent + slack[:, None]
+    lo = np.minimum(box, end) - extent - (slack + HOLD)[:, None]
+    hi = np.maximum(box, end) + extent + (slack + HOLD)[:, None]
     return lo, hi, mobile, slack, box, r, half, v
 
 
@@ -140,11 +140,11 @@ def test_a_window_of_launches_finds_what_a_fresh_grid_finds():
     fleet = pile(120, 4, size=40.0)
     grid = fleet.contacts.grid
     fresh = BroadPhase(fleet.n_cars)
-    contact, touch = fleet.contacts.contact.copy(), fleet.contacts.touch.copy()
     builds = []
     for _ in range(6):
         fleet.step(2)
         builds.append(grid.builds)
+        contact, touch = fleet.contacts.contact.copy(), fleet.contacts.touch.copy()  # the partners as the launch finds them
         fleet.contacts.broad_phase(fleet.car_p, fleet.body, fleet.flags, fleet.terrain.origin, fleet.dt, 2, fleet.steps)
         fresh.find(fleet.car_p, fleet.body, fleet.flags, contact, touch, fleet.terrain.origin, fleet.dt, 2, fleet.steps)
         fresh.forget()
@@ -501,3 +501,34 @@ def test_a_car_on_its_roof_against_another_and_a_stack_come_to_rest():
         assert np.abs(hi - lo).max() < 1e-3
         assert not fleet.state().diverged.any()
     assert roof.state().rolled[1] and stack.contact[1, L.C_COUNT] == 1 and stack.body[1, L.POS + 2] > 1.5
+
+
+
+def jostle(n: int = 60, seed: int = 5) -> bs.Fleet:
+    """n cars of mixed presets in four rows on flat ground, 6 m apart nose to tail, driven at random
+    throttle and steering: they nudge, rub and part again (no car flung beyond the broad phase's
+    A_MAX, so a car steps the same bits however the launches are cut)."""
+    rng = np.random.default_rng(seed)
+    fleet = bs.Fleet(FLAT, [bs.CarSpec.preset(PILE_PRESETS[k]) for k in rng.integers(0, len(PILE_PRESETS), n)])
+    k = np.arange(n)
+    fleet.place(20.0 + 6.0 * (k // 4), 24.0 + 4.0 * (k % 4), rng.uniform(-0.4, 0.4, n))
+    fleet.set_controls(throttle=rng.uniform(0.1, 0.6, n), steer=rng.uniform(-0.6, 0.6, n))
+    return fleet
+
+
+def test_the_contacts_begun_do_not_depend_on_how_the_steps_are_cut_into_launches():
+    """A contact lasts while the pair's boxes stay within HOLD (kernels/contact.py), judged at every
+    step: launches of 20 steps, of 1 and of 7 + 6 + 7 report the same contacts at the same steps
+    (when a contact lasted while the pair stayed candidates, the shorter launches counted 71 and 57
+    where the long ones counted 52), and the cars step the same bits."""
+    runs = []
+    for cuts in ((20,), (1,) * 20, (7, 6, 7)):
+        fleet = jostle()
+        events = []
+        for _ in range(40):
+            for n in cuts:
+                fleet.step(n)
+                events += [(int(c), int(o), int(s), float(v)) for c, o, s, v in zip(*fleet.contact_events)]
+        runs.append((sorted(events), fleet.body.tobytes()))
+    assert len(runs[0][0]) > 30
+    assert runs[1] == runs[0] and runs[2] == runs[0]

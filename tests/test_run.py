@@ -123,10 +123,10 @@ def test_collisions_are_checked_and_reach_the_fleet(crash):
     assert Run(crash, RALLY2, RunOptions(seconds=1.0, driver=_rear_end())).fleet.collisions is True  # the default
 
 
-def test_a_rear_end_counts_for_both_cars_after_every_step_call(crash, monkeypatch):
+def test_a_rear_end_counts_for_both_cars_after_every_step_call(crash, monkeypatch, tmp_path):
     """The outcomes get fleet.contact_events after every fleet.step call (the events are the last
-    call's only): whether a control step is one launch or one launch per physics step
-    (record_hz = the physics rate), the same contacts are counted, those the fleet reported."""
+    call's only): whether a control step is one launch or one launch per physics step (recorded
+    at record_hz = the physics rate), the same contacts are counted, those the fleet reported."""
     import importlib
 
     run_module = importlib.import_module("bitshox_ti.runs.run")
@@ -141,7 +141,7 @@ def test_a_rear_end_counts_for_both_cars_after_every_step_call(crash, monkeypatc
     per_launch = run(crash, RALLY2, seconds=3.0, driver=_rear_end())
     reported = np.concatenate([car for car, _, _, _ in seen] + [other for _, other, _, _ in seen])
     seen.clear()
-    per_step = run(crash, RALLY2, seconds=3.0, driver=_rear_end(), record_hz=200.0)
+    per_step = run(crash, RALLY2, seconds=3.0, driver=_rear_end(), record=tmp_path / "r.rrd", record_hz=200.0)
     assert len(seen) == 600 and per_step["car_results"] == per_launch["car_results"]
     a, b = per_launch["car_results"]
     assert a["collisions"] == b["collisions"] == per_launch["aggregates"]["collisions"] >= 1
@@ -153,8 +153,10 @@ def test_a_rear_end_counts_for_both_cars_after_every_step_call(crash, monkeypatc
 
 
 def test_contact_counts_survive_a_checkpoint(crash, tmp_path):
-    """Checkpointed at t = 1.6 s, after the first touch, and resumed: the same summary as a run that
-    never stopped. A resumed run keeps its checkpoint's collisions setting."""
+    """Checkpointed at t = 1.6 s, after the touch, while car 1 pushes on car 0, and resumed: the
+    same summary as a run that never stopped (the push stays one contact: a resumed run that forgot
+    the pair was in contact would count a second). A resumed run keeps its checkpoint's collisions
+    setting."""
     from bitshox_ti.runs.checkpoint import load_checkpoint
 
     ckpt = tmp_path / "ckpt.npz"
@@ -162,7 +164,7 @@ def test_contact_counts_survive_a_checkpoint(crash, tmp_path):
     run(crash, RALLY2, seconds=3.0, driver=_rear_end(), checkpoint=ckpt, checkpoint_every=1.6)
     saved = load_checkpoint(ckpt)
     assert saved["fleet"].time == pytest.approx(1.6)
-    assert 0 < saved["outcomes"]["collisions"][0] < whole["car_results"][0]["collisions"]
+    assert saved["outcomes"]["collisions"][0] == whole["car_results"][0]["collisions"] == 1
     resumed = run(crash, None, seconds=3.0, driver=_rear_end(), resume=ckpt)
     assert resumed["car_results"] == whole["car_results"] and resumed["aggregates"] == whole["aggregates"]
     with pytest.raises(ValueError, match=r"collisions=False: .*ckpt.npz is of a run with car-to-car contact on"):

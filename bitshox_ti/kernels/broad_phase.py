@@ -24,8 +24,10 @@ window box, and refines each car's window list to the launch. The stages:
 3. ``refine``: each car's candidates for the launch, its window list's cars whose launch boxes
    overlap its own and whose boxes, each grown by half of how far the two may move relative to
    each other, overlap by the separating axis test (this drops the neighbours in the next lane,
-   moving alike, whose axis-aligned boxes overlap on a diagonal road). A car with candidates is
-   *near*.
+   moving alike, whose axis-aligned boxes overlap on a diagonal road); for a pair in a contact
+   (kernels/contact.py), boxes grown by HOLD/2 more, so that the pair stays candidates at every
+   step its boxes are within HOLD of each other, however the steps are cut into launches. ``mark``:
+   a car with candidates is *near*.
 
 Every launch box lies inside its window box (checked, not assumed), so the window lists hold
 every pair whose launch boxes overlap, and each car's candidates are exactly those a grid built
@@ -47,6 +49,7 @@ A_MAX = 50.0  # [m/s²] acceleration (5 g) the broad phase allows a car within o
 SKIN = 0.01  # [m] added to every swept box, for rounding
 WINDOW = 0.3  # [s] how long a grid's lists serve (at least one launch)
 A_WINDOW = 6.0  # [m/s²] the acceleration (0.6 g) a window's boxes allow for, twice over (a launch's box inside)
+HOLD = 0.5  # [m] a contact lasts while the pair's boxes stay within this of each other (kernels/contact.py)
 CHUNK = 1024  # cars per iteration of the window kernel's parallel loop
 FIRST_CAPACITY = 8  # cars per list the lists start with; they grow when a car has more
 
@@ -110,17 +113,17 @@ def velocity_of(body: ti.template(), bounds: ti.template(), i):
 
 
 @ti.func
-def boxes_may_meet(car_p: ti.template(), body: ti.template(), bounds: ti.template(), i, j, horizon):
-    """Whether the boxes of cars i and j may meet within ``horizon`` [s]: the separating axis test
-    on the two boxes, each grown by half of how far they may move relative to each other, |v_i −
-    v_j|·horizon plus both cars' slack. Computed with the pair's lower-numbered car first, so both
-    cars get the same answer."""
+def boxes_may_meet(car_p: ti.template(), body: ti.template(), bounds: ti.template(), i, j, horizon, gap):
+    """Whether the boxes of cars i and j may come within ``gap`` [m] of each other within
+    ``horizon`` [s]: the separating axis test on the two boxes, each grown by half of the gap and of
+    how far they may move relative to each other, |v_i − v_j|·horizon plus both cars' slack.
+    Computed with the pair's lower-numbered car first, so both cars get the same answer."""
     lo = ti.min(i, j)
     hi = ti.max(i, j)
     pa, ra, ca, ha = car_box(car_p, body, lo)
     pb, rb, cb, hb = car_box(car_p, body, hi)
     reach = (velocity_of(body, bounds, lo) - velocity_of(body, bounds, hi)).norm() * horizon
-    grow = 0.5 * (reach + bounds[lo, L.B_SLACK] + bounds[hi, L.B_SLACK])
+    grow = 0.5 * (reach + bounds[lo, L.B_SLACK] + bounds[hi, L.B_SLACK] + gap)
     overlapping, _n, _depth = separating_axis(pa + ra @ ca, ra, ha + grow, pb + rb @ cb, rb, hb + grow)
     return overlapping
 
@@ -140,7 +143,9 @@ def swept_box(car_p: ti.template(), body: ti.template(), flags: ti.template(), i
 def sweep(c0, extent, reach, body: ti.template(), i, mobile, horizon, accel):
     """The box of centre c0 and half extents ``extent`` (world axes) of car i swept over ``horizon``
     by its velocity, grown by its slack: SKIN, and for a moving car reach·|ω|·horizon (its spin)
-    + accel·horizon² (an acceleration of 2·accel). Returns (lower corner, upper corner, slack)."""
+    + accel·horizon² (an acceleration of 2·accel); and by HOLD, so that two cars whose boxes come
+    within HOLD of each other have overlapping swept boxes (an axis-aligned box of a box grown by
+    HOLD/2 grows by at most √3·HOLD/2). Returns (lower corner, upper corner, slack)."""
     c1 = c0
     slack = SKIN
     if mobile > 0:
@@ -148,7 +153,7 @@ def sweep(c0, extent, reach, body: ti.template(), i, mobile, horizon, accel):
         omega = ti.Vector([body[i, L.OMEGA + k] for k in ti.static(range(3))])
         c1 = c0 + horizon * vel
         slack += reach * omega.norm() * horizon + accel * horizon * horizon
-    return ti.min(c0, c1) - extent - slack, ti.max(c0, c1) + extent + slack, slack
+    return ti.min(c0, c1) - extent - (slack + HOLD), ti.max(c0, c1) + extent + (slack + HOLD), slack
 
 
 @ti.func
@@ -311,27 +316,49 @@ def _listed_kernel():
     return listed_kernel
 
 
+@ti.func
+def partnered(touch: ti.template(), i, j):
+    """Whether cars i and j are in a contact (either lists the other among its partners)."""
+    found = False
+    for p in ti.static(range(L.PARTNERS)):
+        found = found | (touch[i, L.T_PARTNER + p] == j) | (touch[j, L.T_PARTNER + p] == i)
+    return found
+
+
 def _refine_kernel():
     @ti.kernel
     def refine_kernel(car_p: F2, body: F2, bounds: F2, listed: I2, listed_n: I1, cand: I2, cand_n: I1,
-                      contact: F2, touch: I2, horizon: ti.f32):
+                      touch: I2, horizon: ti.f32, hold: ti.f32):
         """Each car's candidates for the launch, ascending, into cand and their number into cand_n:
-        the cars of its window list that may meet it within ``horizon`` [s]; its NEAR column; the
-        outputs of cars not near cleared; this launch's events reset."""
+        the cars of its window list that may meet it within ``horizon`` [s], and those in a contact
+        with it that may come within ``hold`` [m] of it (so that the contact's end is found at the
+        step it happens, however long the launch)."""
         for i in range(bounds.shape[0]):
             count = 0
             if bounds[i, L.B_MOBILE] >= 0.0:
                 for slot in range(listed_n[i]):
                     j = listed[i, slot]
                     if may_touch(bounds, i, bounds, j):
-                        if boxes_may_meet(car_p, body, bounds, i, j, horizon):
+                        gap = ti.select(partnered(touch, i, j), hold, 0.0)
+                        if boxes_may_meet(car_p, body, bounds, i, j, horizon, gap):
                             cand[i, count] = j
                             count += 1
             cand_n[i] = count
-            if count > 0:
+
+    return refine_kernel
+
+
+def _mark_kernel():
+    @ti.kernel
+    def mark_kernel(cand_n: I1, contact: F2, touch: I2):
+        """The NEAR column of each car (whether it has candidates); this launch's events reset; the
+        outputs of a car near no more cleared (those of a car never near stay clear). After refine,
+        which reads the partners of other cars."""
+        for i in range(cand_n.shape[0]):
+            if cand_n[i] > 0:
                 contact[i, L.C_NEAR] = 1.0
                 touch[i, L.T_EV_N] = 0
-            elif contact[i, L.C_NEAR] != 0.0:  # near no more (the outputs of a car never near stay clear)
+            elif contact[i, L.C_NEAR] != 0.0:
                 contact[i, L.C_NEAR] = 0.0
                 for k in ti.static(range(L.C_COUNT + 1)):
                     contact[i, k] = 0.0
@@ -339,7 +366,7 @@ def _refine_kernel():
                     touch[i, L.T_PARTNER + p] = -1
                 touch[i, L.T_EV_N] = 0
 
-    return refine_kernel
+    return mark_kernel
 
 
 class BroadPhase:
@@ -390,7 +417,8 @@ class BroadPhase:
                    self._spent, float(horizon), 0.5 * A_MAX)
         if self.listing or self.near:  # with no lists and no car near before, refine has nothing to do
             launch(kernel_once(_refine_kernel), car_p, body, self.bounds, self.listed, self.listed_n, self.cand,
-                   self.cand_n, contact, touch, float(horizon))
+                   self.cand_n, touch, float(horizon), HOLD)
+            launch(kernel_once(_mark_kernel), self.cand_n, contact, touch)
             self.near = bool(self.cand_n.any())
         return self.near
 

@@ -8,14 +8,19 @@ candidates in index order into its row of ``contact``, which the step kernels ad
 forces (layout, "car-to-car contact"). Each car writes only its own rows: no float atomics, no
 cross-car reductions, the same bits on any thread count; and a car steps the same bits one step
 at a time as in one launch, so whether it was near does not change its path.
+
+A contact begins at the step a pair starts to touch and lasts while their boxes stay within
+``HOLD`` of each other (a pair in a contact stays candidates while that may be so): so the
+contacts counted do not depend on how the steps are cut into launches, save for a car that begins
+more than ``EVENTS`` contacts within one launch (the first ``EVENTS`` are reported).
 """
 
 import numpy as np
 import taichi as ti
 
 from ..physics import layout as L
-from ..physics.contact import pair_contact
-from .broad_phase import BroadPhase, car_box, mobility
+from ..physics.contact import pair_contact, separating_axis
+from .broad_phase import HOLD, BroadPhase, car_box, mobility
 from .launch import F2, I1, I2, kernel_once, launch
 
 
@@ -53,13 +58,23 @@ def contact_on(car_p: ti.template(), body: ti.template(), flags: ti.template(), 
     return force, torque, samples, speed
 
 
+@ti.func
+def within(car_p: ti.template(), body: ti.template(), i, j, gap):
+    """Whether the boxes of cars i and j are within ``gap`` [m] of each other: the separating axis
+    test on the boxes grown by gap/2 each, with the pair's lower-numbered car first."""
+    pa, ra, ca, ha = car_box(car_p, body, ti.min(i, j))
+    pb, rb, cb, hb = car_box(car_p, body, ti.max(i, j))
+    overlapping, _n, _depth = separating_axis(pa + ra @ ca, ra, ha + 0.5 * gap, pb + rb @ cb, rb, hb + 0.5 * gap)
+    return overlapping
+
+
 def _pairs_kernel():
     @ti.kernel
     def pairs_kernel(car_p: F2, body: F2, flags: I1, cand: I2, cand_n: I1, contact: F2, touch: I2, dt: ti.f32,
                      step: ti.i32):
         """This step's contact force and torque on every near car, its touching count, its partners
-        (the cars it touches, and those it touched that are still candidates) and the contacts begun
-        (events: a touching car not among its partners) at launch step ``step``."""
+        (the cars it touches, and those it touched whose boxes are still within HOLD of its own) and
+        the contacts begun (events: a touching car not among its partners) at launch step ``step``."""
         capacity = cand.shape[1]
         for i in range(body.shape[0]):
             if contact[i, L.C_NEAR] != 0.0:
@@ -87,9 +102,9 @@ def _pairs_kernel():
                                         touch[i, L.T_EV_STEP + ev] = step
                                         contact[i, L.C_EV_SPEED + ev] = speed
                                     touch[i, L.T_EV_N] = ev + 1
-                            # A contact lasts while the pair stays candidates: cars that part by less
-                            # than the broad phase's margin and touch again are still in one contact.
-                            if (samples > 0 or known) and kept < L.PARTNERS:
+                            # A contact lasts while the pair's boxes stay within HOLD: cars that part
+                            # by less and touch again are still in one contact.
+                            if (samples > 0 or (known and within(car_p, body, i, j, HOLD))) and kept < L.PARTNERS:
                                 partners[kept] = j
                                 kept += 1
                 for k in ti.static(range(3)):

@@ -102,7 +102,7 @@ C_EV_SPEED = 8  # EVENTS columns [m/s] closing speed of the contacts it began th
 CAR_CONTACT = C_EV_SPEED + EVENTS
 
 # -- per-car contact memory: touch (n_cars, CAR_TOUCH) int32 --------------------------------
-T_PARTNER = 0  # PARTNERS columns: the cars in contact with it (touching, or touched and still near), then −1
+T_PARTNER = 0  # PARTNERS columns: the cars in contact with it (touching, or touched and still within HOLD: kernels/broad_phase.py), then −1
 T_EV_N = PARTNERS  # contacts it began this launch (all of them; the first EVENTS are kept)
 T_EV_OTHER = PARTNERS + 1  # EVENTS columns: the other car of each
 T_EV_STEP = PARTNERS + 1 + EVENTS  # EVENTS columns: the step of the launch it began in (0-based)

@@ -215,15 +215,15 @@ class Run:
     # -- the loop --------------------------------------------------------------------------------
 
     def loop(self) -> None:
-        """Control, step and outcomes, in launches that end at each control step and each recorded
-        frame, until ``seconds`` of simulated time (or every car has finished); Ctrl-C ends it
+        """Control, step and outcomes, in launches that end at each control step and each frame of
+        the recording, until ``seconds`` of simulated time (or every car has finished); Ctrl-C ends it
         cleanly."""
         fleet, opts, recording = self.fleet, self.opts, self.recording
         per_control = max(1, round(1.0 / (self.driver.control_hz * fleet.dt)))
         total = int(math.ceil(opts.seconds / fleet.dt - 1e-9))
-        # Launches end at control steps and frames, recorded or not: the contacts counted begun
-        # depend on where launches end (kernels/contact.py), so a recording does not change them.
-        per_frame = max(1, round(1.0 / (opts.record_hz * fleet.dt)))
+        # Launches end at control steps and, when recording, at frames (the contacts counted do not
+        # depend on where launches end: kernels/contact.py).
+        per_frame = max(1, round(1.0 / (opts.record_hz * fleet.dt))) if recording is not None else per_control
         next_checkpoint = (fleet.time + opts.checkpoint_every) if opts.checkpoint and opts.checkpoint_every else math.inf
         wall0 = time.perf_counter()
         last_progress = 0.0
