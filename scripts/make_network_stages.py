@@ -95,13 +95,17 @@ spacing = 9.0
     return head + table("roads", roads) + table("junctions", junctions) + table("routes", routes)
 
 
-def hill_town(side: float = 8000.0, block: float = 125.0, margin: float = 300.0, loops: int = 600) -> str:
+def hill_town(side: float = 8800.0, block: float = 125.0, margin: float = 300.0, loops: int = 300) -> str:
     """A town on a hillside: a square grid of two-way streets ``block`` metres apart over ``side``
     metres (east–west streets have priority over north–south ones, which yield at every crossing),
     two four-lane arterials crossing at the centre (lights where they cross each other and every
     street), and a four-lane outer ring road that every street and arterial ends at (they yield
-    to it). Routes: ``loops`` closed rectangles around blocks of the grid (drawn from a seeded
-    generator; clockwise ones turn right, anticlockwise ones left) and the ring both ways."""
+    to it). Routes: the ring both ways; strips, so that a route drives every street both ways
+    from the first grid line to the last (a spread start fills them all): for each pair of
+    neighbouring lines, the rectangle between them across the whole grid, and the whole grid's
+    rectangle both ways for the directions the strips leave out; and ``loops`` closed rectangles
+    around blocks of the grid (drawn from a seeded generator; clockwise ones turn right,
+    anticlockwise ones left)."""
     rng = np.random.default_rng(19)
     n = int(round(side / block)) + 1
     lines = margin + np.arange(n) * block  # grid line coordinates [m]
@@ -145,22 +149,33 @@ def hill_town(side: float = 8000.0, block: float = 125.0, margin: float = 300.0,
                               "at": at, "roads": ["ring", names[(kind, k)]]})
     routes = [{"name": "ring", "roads": ["ring"], "closed": True, "weight": 20.0},
               {"name": "ring_back", "roads": ["-ring"], "closed": True, "weight": 20.0}]
+
+    def rectangle(i0, j0, i1, j1, clockwise):
+        """The closed route round grid lines ew i0 (south), ns j0 (west), ew i1, ns j1."""
+        s, w, no, e = names[("ew", i0)], names[("ns", j0)], names[("ew", i1)], names[("ns", j1)]
+        if clockwise:  # seen from above: east along the north side, right turns
+            return [no, f"-{e}", f"-{s}", w]
+        return [s, e, f"-{no}", f"-{w}"]  # anticlockwise: east along the south side, left turns
+
+    for k in range(n - 1):  # ew line k east and k + 1 west; ns line k north and k + 1 south
+        routes.append({"name": f"strip_ew_{k}", "roads": rectangle(k, 0, k + 1, n - 1, False), "closed": True})
+        routes.append({"name": f"strip_ns_{k}", "roads": rectangle(0, k, n - 1, k + 1, True), "closed": True})
+    # The directions the strips leave out: the last ew line east, the first west (clockwise round
+    # the grid); the last ns line north, the first south (anticlockwise).
+    routes += [{"name": f"grid_{way}", "roads": rectangle(0, 0, n - 1, n - 1, way == "clockwise"), "closed": True}
+               for way in ("clockwise", "anticlockwise")]
     for m in range(loops):
         i0, j0 = rng.integers(0, n - 1, 2)
         i1 = min(n - 1, i0 + rng.integers(1, 8))
         j1 = min(n - 1, j0 + rng.integers(1, 8))
-        s, w, no, e = names[("ew", i0)], names[("ns", j0)], names[("ew", i1)], names[("ns", j1)]
-        if rng.random() < 0.5:  # clockwise (seen from above): east along the north side, right turns
-            legs = [no, f"-{e}", f"-{s}", w]
-        else:  # anticlockwise: east along the south side, left turns
-            legs = [s, e, f"-{no}", f"-{w}"]
-        routes.append({"name": f"loop_{m}", "roads": legs, "closed": True})
+        routes.append({"name": f"loop_{m}", "roads": rectangle(i0, j0, i1, j1, rng.random() < 0.5), "closed": True})
     head = f'''# Bit Shox stage: a hillside town (issue #19), written by scripts/make_network_stages.py.
 name = "hill_town"
 description = """A town on a hillside: a {n} × {n} grid of two-way streets {block:g} m apart over \\
 {side / 1000:g} km, east–west streets with priority, two four-lane arterials crossing at the centre with \\
-lights at every crossing, and a four-lane 80 km/h ring road round it all; about 2,000 lane-km, room \\
-for 100,000 cars at 50 cars/km/lane. Cars start spread on loops round the blocks and the ring."""
+lights at every crossing, and a four-lane 80 km/h ring road round it all; about 2,700 lane-km, room \\
+for 100,000 cars at 50 cars/km/lane. Cars start spread on routes round strips and blocks of the grid \\
+and on the ring."""
 
 [terrain]
 kind = "procedural"

@@ -254,3 +254,35 @@ def test_nobody_drives_into_a_car_in_the_junction():
     assert not avenue_car_stops(street, rules.pos[e_street] - rules.reach[e_street] - 5.0)  # waiting at its line
     assert not avenue_car_stops(street, rules.pos[e_street] + rules.reach[e_street] + 5.0)  # through
     assert not avenue_car_stops(avenue ^ 1, rules.pos[rules.opposite[e_avenue]])  # oncoming, in the crossing
+
+
+def test_a_closed_route_finds_its_leg_ends_on_every_lap():
+    """On a closed route a car's progress counts laps (negative before the start line): the lane
+    choice measures to its leg's end round the loop, so a car on its second lap, or one started
+    before the line, wants the turn's lane (left turns round an anticlockwise block: lane 0) as on
+    its first; the corner into the first leg, at the path's end, is the first leg's."""
+    from bitshox_ti.runs.lanes import TURN_LANE_DISTANCE, LaneChoice
+    from bitshox_ti.world.network import Network
+
+    side = [[0, 0], [100, 0], [200, 0]], [[200, 0], [200, 100], [200, 200]], [[0, 200], [100, 200], [200, 200]], \
+        [[0, 0], [0, 100], [0, 200]]
+    roads = [{"name": name, "waypoints": pts, "road_width": 14.0, "lanes": 2}
+             for name, pts in zip(("south", "east", "north", "west"), side)]
+    corners = [{"name": f"c{k}", "at": at, "roads": pair} for k, (at, pair) in enumerate(
+        [([200, 0], ["south", "east"]), ([200, 200], ["east", "north"]), ([0, 200], ["north", "west"]),
+         ([0, 0], ["west", "south"])])]
+    net = Network.from_tables(roads, corners, [{"name": "block", "roads": ["south", "east", "-north", "-west"],
+                                                "closed": True}])
+    choice = LaneChoice(net, None)
+    route = net.routes[0]
+    length = route.path.length
+    ends = route.leg_end_s
+    s = ends[1] - 0.5 * TURN_LANE_DISTANCE  # on leg 1, before its left turn
+    for lap in (-1, 0, 1, 2):
+        to_end = choice.to_leg_end(np.array([0]), np.array([1]), np.array([s + lap * length]))
+        assert to_end[0] == pytest.approx(0.5 * TURN_LANE_DISTANCE)
+        want, _ = choice.wanted(np.array([0]), np.array([1]), np.array([s + lap * length]), np.array([1]),
+                                np.array([1]))
+        assert want[0] == 0
+    corner = choice.to_leg_end(np.array([0]), np.array([0]), np.array([length - 1.0]))
+    assert corner[0] == pytest.approx(ends[0] + 1.0)

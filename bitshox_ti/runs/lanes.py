@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..world.network import TURN_LANE_DISTANCE
 from .idm import IDMParams, MOBILParams, idm_acceleration, mobil_change
 
-TURN_LANE_DISTANCE = 120.0  # [m] before a turn, where a car wants the turn's lane
 LANE_RATE = 1.0  # [m/s] lateral speed of a lane change (a 3.5 m lane in 3.5 s)
 MIN_ROOM = 1.0  # [m] bumper to bumper, the least room ahead and behind in a new lane
 
@@ -38,6 +38,18 @@ class LaneChoice:
         self.leg_end = np.full(self.next_key.shape, np.inf)  # (routes, legs) [m] each leg's stop line
         for i, route in enumerate(network.routes):
             self.leg_end[i, :len(route.leg_end_s)] = route.leg_end_s
+        self.route_length = np.array([r.path.length for r in network.routes])
+        self.route_closed = np.array([r.path.closed for r in network.routes])
+
+    def to_leg_end(self, route, leg, progress) -> np.ndarray:
+        """[m] along the route from route positions ``progress`` to the end of leg ``leg`` (its
+        stop line); on a closed route, progress counts laps (and is negative before the start
+        line): the distance is taken round the loop, so the corner into the first leg, at the
+        path's end, is that leg's too."""
+        end = self.leg_end[route, np.minimum(leg, self.leg_end.shape[1] - 1)]
+        closed = self.route_closed[route]
+        length = self.route_length[route]
+        return np.where(closed, np.mod(end - np.where(closed, progress, 0.0), length), end - progress)
 
     def offset(self, road: np.ndarray, lane: np.ndarray) -> np.ndarray:
         """[m] a lane's centre from its carriageway's centre, + left."""
@@ -58,7 +70,7 @@ class LaneChoice:
         """(lane, to_end [m]): the lane each car needs (the turn's near a turn, else the one it is
         in) and how far it is from the end of its leg (where it turns)."""
         turn = self.turn[route, np.minimum(leg, self.turn.shape[1] - 1)]
-        to_end = self.leg_end[route, np.minimum(leg, self.leg_end.shape[1] - 1)] - progress
+        to_end = self.to_leg_end(route, leg, progress)
         near = (to_end > 0) & (to_end < TURN_LANE_DISTANCE)
         want = np.where(near & (turn > 0), 0, np.where(near & (turn < 0), self.lanes[road] - 1, lane))
         return np.clip(want, 0, self.lanes[road] - 1), to_end
@@ -98,7 +110,7 @@ def look_through(driver, live, progress, lateral, blocking, reach: float):
     leg = driver.on_roads(progress)[3]
     route = driver.car_route[live]
     leg_live = np.minimum(leg[live], choice.next_key.shape[1] - 1)
-    remaining = choice.leg_end[route, leg_live] - progress[live]
+    remaining = choice.to_leg_end(route, leg_live, progress[live])
     next_key = choice.next_key[route, leg_live]
     near = (next_key >= 0) & (remaining >= 0) & (remaining < reach)
     if not near.any():

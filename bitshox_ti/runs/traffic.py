@@ -1,4 +1,4 @@
-"""The traffic driver: car-following by the Intelligent Driver Model on the stage's road.
+"""The traffic driver: car-following by the Intelligent Driver Model on the stage's roads.
 
 ``TrafficDriver`` steers as the autopilot does (pure pursuit along its lane) and sets its speed by
 the IDM (runs/idm.py): each control step, the car's acceleration a = IDM(v, v0, s, Δv) towards the
@@ -20,8 +20,9 @@ shards). Human drivers' accelerations scatter about any car-following law; Treib
 such noise is what turns a marginally stable uniform flow into the waves of the ring-road
 experiment within minutes.
 
-This is the first part of issue #19's traffic driver (one road: the stage's route); lane changes
-(MOBIL), junctions, lights and routes through a network follow with road networks.
+On a road network the driver also keeps a lane and changes lanes by MOBIL, takes the turn's lane
+before a turn and follows the cars just past a turn or merge it is about to make (runs/lanes.py),
+and stops where the junction rules and lights say (runs/junctions.py).
 """
 
 from __future__ import annotations

@@ -32,6 +32,7 @@ MAX_ROAD_WIDTH = 100.0  # [m]
 MEET_TOLERANCE = 1.0  # [m] beyond half its width, how far a junction's road may pass from its point
 TURN_TRIM = 3.0  # [m] beyond half the crossing road's width, where a path leaves a road before a junction
 TURN_LOOK, TURN_SIDE = 25.0, 2.0  # [m] how far past a stop line and how far aside a route's path turns
+TURN_LANE_DISTANCE = 120.0  # [m] before a turn, where a route keeps to the turn's lane
 
 ROAD: Schema = {
     "name": (text, REQUIRED),

@@ -2,7 +2,11 @@
 
 The slots of a lane are ``spacing`` apart along its road, from the road's start in the direction of
 travel (the lanes of a carriageway staggered by spacing / lanes), none within half the crossing
-road's width + JUNCTION_CLEAR of a junction (no car starts inside a crossing). A slot that several
+road's width + TURN_TRIM + JUNCTION_CLEAR of a junction: no car starts inside a crossing, nor with
+its front past the stop line before it (the traffic driver lets a car past its line go on, so two
+cars started there from crossing roads would meet). Within TURN_LANE_DISTANCE of a route's turn, a
+multi-lane carriageway's slots are that route's only in the turn's lane (a car started in another
+lane there could be trapped beside a standing queue it must join). A slot that several
 routes drive gets one of them, drawn by their weights from a hash of (seed, slot), so every route's
 share of the field follows its weight and where it goes. A car on a slot stands on its route's path
 at the slot's position, offset to its lane.
@@ -16,10 +20,10 @@ import functools
 import numpy as np
 
 from ..base import rng
-from .network import Network
+from .network import TURN_LANE_DISTANCE, TURN_TRIM, Network
 from .paths import finish_s
 
-JUNCTION_CLEAR = 2.0  # [m] beyond half the crossing road's width
+JUNCTION_CLEAR = 3.0  # [m] beyond a junction's stop line (or its reach past it): half a long car and a margin
 ROUTE_STREAM = 3  # rng stream of the slots' route draws
 
 
@@ -36,6 +40,26 @@ class Slots:
     pair_slot: np.ndarray | None = None  # (P,) int, sorted
     pair_route: np.ndarray | None = None  # (P,) int
     pair_s: np.ndarray | None = None  # (P,) [m] the slot's position along that route's path
+
+
+def _covered(network: Network, r: int, covers, u: np.ndarray, lane: np.ndarray) -> np.ndarray:
+    """(K, C) bool: whether each lane position (u, lane) of carriageway road r lies on each of its
+    covers, and, within TURN_LANE_DISTANCE of the cover's leg end where the route turns off a
+    multi-lane road, in the turn's lane (left turns: lane 0, right turns: the rightmost)."""
+    lo, hi = np.array([c[2] for c in covers]), np.array([c[3] for c in covers])
+    out = (u[:, None] >= lo[None, :]) & (u[:, None] <= hi[None, :])
+    lanes = network.roads[r].lanes
+    if lanes > 1:
+        turn = _turns(network)[[c[0] for c in covers], [c[1] for c in covers]]
+        need = np.where(turn > 0, 0, lanes - 1)
+        near = (turn != 0)[None, :] & (hi[None, :] - u[:, None] < TURN_LANE_DISTANCE)
+        out &= ~near | (lane[:, None] == need[None, :])
+    return out
+
+
+@functools.lru_cache(maxsize=4)
+def _turns(network: Network) -> np.ndarray:
+    return network.turns()
 
 
 def _covers(network: Network) -> dict[tuple[int, int], list[tuple[int, int, float, float]]]:
@@ -57,11 +81,13 @@ def _covers(network: Network) -> dict[tuple[int, int], list[tuple[int, int, floa
 @functools.lru_cache(maxsize=4)
 def _junction_reach(network: Network) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """{road: (s (J,), reach (J,))}: where along each road its junctions are [m] and how far either
-    side a slot must keep from them: half the widest crossing road's width + JUNCTION_CLEAR."""
+    side a slot must keep from them: half the widest crossing road's width + TURN_TRIM (where
+    the stop line is) + JUNCTION_CLEAR."""
     out: dict[int, tuple[list, list]] = {}
     for junction in network.junctions:
         for road in dict.fromkeys(junction.roads):  # a road met twice: where it first meets
-            reach = max(network.roads[i].route.width for i in junction.roads if i != road) / 2 + JUNCTION_CLEAR
+            cross = max(network.roads[i].route.width for i in junction.roads if i != road) / 2
+            reach = cross + TURN_TRIM + JUNCTION_CLEAR
             at, reaches = out.setdefault(road, ([], []))
             at.append(junction.s[junction.roads.index(road)])
             reaches.append(reach)
@@ -82,9 +108,8 @@ def slot_count(network: Network, spacing: float) -> int:
     them: the lane positions clear of junctions that a route drives."""
     count = 0
     for (r, d), covers in _covers(network).items():
-        u, _, _ = _lane_positions(network, r, d, spacing)
-        lo, hi = np.array([c[2] for c in covers]), np.array([c[3] for c in covers])
-        count += int(((u[:, None] >= lo[None, :]) & (u[:, None] <= hi[None, :])).any(axis=1).sum())
+        u, lane, _ = _lane_positions(network, r, d, spacing)
+        count += int(_covered(network, r, covers, u, lane).any(axis=1).sum())
     return count
 
 
@@ -135,8 +160,7 @@ def _carriageway_slots(network, r, d, covers, spacing, seed, serial, weights, ev
     length = road.route.length
     u, lane, keep = _lane_positions(network, r, d, spacing)
     ids = serial + np.flatnonzero(keep)
-    lo, hi = np.array([c[2] for c in covers]), np.array([c[3] for c in covers])
-    cover = (u[:, None] >= lo[None, :]) & (u[:, None] <= hi[None, :])
+    cover = _covered(network, r, covers, u, lane)
     w = cover * weights[[c[0] for c in covers]][None, :]
     total = w.sum(axis=1)
     draw = rng.uniform(seed, ROUTE_STREAM, ids) * total
