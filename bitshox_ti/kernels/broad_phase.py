@@ -113,19 +113,25 @@ def velocity_of(body: ti.template(), bounds: ti.template(), i):
 
 
 @ti.func
-def boxes_may_meet(car_p: ti.template(), body: ti.template(), bounds: ti.template(), i, j, horizon, gap):
-    """Whether the boxes of cars i and j may come within ``gap`` [m] of each other within
-    ``horizon`` [s]: the separating axis test on the two boxes, each grown by half of the gap and of
-    how far they may move relative to each other, |v_i − v_j|·horizon plus both cars' slack.
-    Computed with the pair's lower-numbered car first, so both cars get the same answer."""
-    lo = ti.min(i, j)
-    hi = ti.max(i, j)
-    pa, ra, ca, ha = car_box(car_p, body, lo)
-    pb, rb, cb, hb = car_box(car_p, body, hi)
-    reach = (velocity_of(body, bounds, lo) - velocity_of(body, bounds, hi)).norm() * horizon
-    grow = 0.5 * (reach + bounds[lo, L.B_SLACK] + bounds[hi, L.B_SLACK] + gap)
+def grown_boxes_overlap(car_p: ti.template(), body: ti.template(), i, j, grow):
+    """Whether the boxes of cars i and j, each grown by ``grow`` [m], overlap: the separating axis
+    test, with the pair's lower-numbered car first, so both cars get the same answer."""
+    pa, ra, ca, ha = car_box(car_p, body, ti.min(i, j))
+    pb, rb, cb, hb = car_box(car_p, body, ti.max(i, j))
     overlapping, _n, _depth = separating_axis(pa + ra @ ca, ra, ha + grow, pb + rb @ cb, rb, hb + grow)
     return overlapping
+
+
+@ti.func
+def boxes_may_meet(car_p: ti.template(), body: ti.template(), bounds: ti.template(), i, j, horizon, gap):
+    """Whether the boxes of cars i and j may come within ``gap`` [m] of each other within
+    ``horizon`` [s]: their boxes, each grown by half of the gap and of how far they may move
+    relative to each other, |v_i − v_j|·horizon plus both cars' slack, overlap."""
+    lo = ti.min(i, j)
+    hi = ti.max(i, j)
+    reach = (velocity_of(body, bounds, lo) - velocity_of(body, bounds, hi)).norm() * horizon
+    grow = 0.5 * (reach + bounds[lo, L.B_SLACK] + bounds[hi, L.B_SLACK] + gap)
+    return grown_boxes_overlap(car_p, body, i, j, grow)
 
 
 @ti.func

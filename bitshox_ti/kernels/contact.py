@@ -19,8 +19,8 @@ import numpy as np
 import taichi as ti
 
 from ..physics import layout as L
-from ..physics.contact import pair_contact, separating_axis
-from .broad_phase import HOLD, BroadPhase, car_box, mobility
+from ..physics.contact import pair_contact
+from .broad_phase import HOLD, BroadPhase, car_box, grown_boxes_overlap, mobility
 from .launch import F2, I1, I2, kernel_once, launch
 
 
@@ -56,16 +56,6 @@ def contact_on(car_p: ti.template(), body: ti.template(), flags: ti.template(), 
         samples = samples_
         speed = speed_
     return force, torque, samples, speed
-
-
-@ti.func
-def within(car_p: ti.template(), body: ti.template(), i, j, gap):
-    """Whether the boxes of cars i and j are within ``gap`` [m] of each other: the separating axis
-    test on the boxes grown by gap/2 each, with the pair's lower-numbered car first."""
-    pa, ra, ca, ha = car_box(car_p, body, ti.min(i, j))
-    pb, rb, cb, hb = car_box(car_p, body, ti.max(i, j))
-    overlapping, _n, _depth = separating_axis(pa + ra @ ca, ra, ha + 0.5 * gap, pb + rb @ cb, rb, hb + 0.5 * gap)
-    return overlapping
 
 
 def _pairs_kernel():
@@ -104,7 +94,7 @@ def _pairs_kernel():
                                     touch[i, L.T_EV_N] = ev + 1
                             # A contact lasts while the pair's boxes stay within HOLD: cars that part
                             # by less and touch again are still in one contact.
-                            if (samples > 0 or (known and within(car_p, body, i, j, HOLD))) and kept < L.PARTNERS:
+                            if (samples > 0 or (known and grown_boxes_overlap(car_p, body, i, j, 0.5 * HOLD))) and kept < L.PARTNERS:
                                 partners[kept] = j
                                 kept += 1
                 for k in ti.static(range(3)):

@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..world.lights import AMBER_DECEL, RED, YELLOW, Lights
-from ..world.network import TURN_TRIM
+from ..world.network import stop_reach
 
 GAP_ACCEPT = 6.0  # [s] the gap a yielding car needs before the next main-road car arrives (critical gaps: 5–7 s)
 MERGE_GAP = 2.5  # [s] the gap a merging car needs in the main road's rightmost lane
@@ -48,11 +48,10 @@ class JunctionRules:
         for j, jn in enumerate(network.junctions):
             for r, s in zip(jn.roads, jn.s):
                 road = network.roads[r]
-                cross = max(network.roads[i].route.width for i in jn.roads if i != r) / 2
                 for d in ((1,) if road.one_way else (1, -1)):
                     keys.append(2 * r + (d > 0))
                     pos.append(s if d > 0 else road.route.length - s)
-                    reach.append(cross + TURN_TRIM)
+                    reach.append(stop_reach(jn, r, network.roads))
                     junction.append(j)
         self.network = network
         self.key = np.array(keys, np.int64)

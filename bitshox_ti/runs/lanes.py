@@ -46,10 +46,8 @@ class LaneChoice:
         stop line); on a closed route, progress counts laps (and is negative before the start
         line): the distance is taken round the loop, so the corner into the first leg, at the
         path's end, is that leg's too."""
-        end = self.leg_end[route, np.minimum(leg, self.leg_end.shape[1] - 1)]
-        closed = self.route_closed[route]
-        length = self.route_length[route]
-        return np.where(closed, np.mod(end - np.where(closed, progress, 0.0), length), end - progress)
+        ahead = self.leg_end[route, np.minimum(leg, self.leg_end.shape[1] - 1)] - progress
+        return np.where(self.route_closed[route], np.mod(ahead, self.route_length[route]), ahead)
 
     def offset(self, road: np.ndarray, lane: np.ndarray) -> np.ndarray:
         """[m] a lane's centre from its carriageway's centre, + left."""

@@ -398,8 +398,8 @@ def _compile(name, legs, ends, closed, weight, roads, joins) -> NetworkRoute:
         span = ((s1 - s0) * d) % length if road.route.closed else abs(s1 - s0)
         if road.route.closed and span == 0.0:
             span = length
-        trim0 = _trim(joins, ends[i - 1], r, roads) if (closed or i > 0) and ends[i - 1] >= 0 else 0.0
-        trim1 = _trim(joins, ends[i], r, roads) if ends[i] >= 0 else 0.0
+        trim0 = stop_reach(joins[ends[i - 1]], r, roads) if (closed or i > 0) and ends[i - 1] >= 0 else 0.0
+        trim1 = stop_reach(joins[ends[i]], r, roads) if ends[i] >= 0 else 0.0
         if span <= trim0 + trim1 + 2.0:
             raise ValueError(f"roads: leg {i + 1} on {road.name!r} is {span:.1f} m long, too short between its "
                              f"junctions (at least {trim0 + trim1 + 2:.1f} m)")
@@ -445,10 +445,10 @@ def _chord_s(points: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
 
 
-def _trim(joins, j: int, road: int, roads) -> float:
-    """[m] how far before junction j a path leaves (or after it joins) ``road``: beyond half the
-    widest other road there."""
-    others = [roads[i].route.width for i in joins[j].roads if i != road]
+def stop_reach(junction, road: int, roads) -> float:
+    """[m] how far before ``junction``'s point a path leaves ``road`` (or after it joins it): its
+    stop line, TURN_TRIM beyond half the widest other road there."""
+    others = [roads[i].route.width for i in junction.roads if i != road]
     return max(others) / 2 + TURN_TRIM
 
 

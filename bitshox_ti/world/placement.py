@@ -20,7 +20,7 @@ import functools
 import numpy as np
 
 from ..base import rng
-from .network import TURN_LANE_DISTANCE, TURN_TRIM, Network
+from .network import TURN_LANE_DISTANCE, Network, stop_reach
 from .paths import finish_s
 
 JUNCTION_CLEAR = 3.0  # [m] beyond a junction's stop line (or its reach past it): half a long car and a margin
@@ -81,13 +81,12 @@ def _covers(network: Network) -> dict[tuple[int, int], list[tuple[int, int, floa
 @functools.lru_cache(maxsize=4)
 def _junction_reach(network: Network) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """{road: (s (J,), reach (J,))}: where along each road its junctions are [m] and how far either
-    side a slot must keep from them: half the widest crossing road's width + TURN_TRIM (where
-    the stop line is) + JUNCTION_CLEAR."""
+    side a slot must keep from them: their stop lines' reach (``network.stop_reach``) +
+    JUNCTION_CLEAR."""
     out: dict[int, tuple[list, list]] = {}
     for junction in network.junctions:
         for road in dict.fromkeys(junction.roads):  # a road met twice: where it first meets
-            cross = max(network.roads[i].route.width for i in junction.roads if i != road) / 2
-            reach = cross + TURN_TRIM + JUNCTION_CLEAR
+            reach = stop_reach(junction, road, network.roads) + JUNCTION_CLEAR
             at, reaches = out.setdefault(road, ([], []))
             at.append(junction.s[junction.roads.index(road)])
             reaches.append(reach)
